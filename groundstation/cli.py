@@ -1,0 +1,23 @@
+"""The ``groundstation`` command line (Typer).
+
+Each command lives in ``groundstation/commands/<name>.py``; this file only
+assembles them, in the order of the data flow.
+"""
+
+from __future__ import annotations
+
+import typer
+
+app = typer.Typer(
+    name="groundstation",
+    help=(
+        "Crazyflie ground station: fly trajectories with interpolating control (IC, eIC), "
+        "MPC and move-blocking MPC; reproduce the paper's simulations; log to MCAP and "
+        "replay in Rerun."
+    ),
+    no_args_is_help=True,
+    pretty_exceptions_enable=False,
+    add_completion=False,
+)
+
+# Registration, one line per command module (see groundstation/commands/).
