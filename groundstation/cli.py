@@ -21,3 +21,6 @@ app = typer.Typer(
 )
 
 # Registration, one line per command module (see groundstation/commands/).
+from groundstation.commands.bench import bench_app  # noqa: E402
+
+app.add_typer(bench_app, name="bench")
