@@ -1,0 +1,115 @@
+"""A small synthetic flight: StepRecords with every field filled, for tests and benchmarks.
+
+The reference is the lab mission (DESIGN.md §5),
+``x = 1.5 cos 0.6t, y = 0.75 sin 1.2t, z = 0.7 - 0.56 cos 0.9t``; the "flown"
+state is each axis of a double integrator driven by ``u = -K (x - x̄)``
+(the y high gain ``K = [13.746, 5.592]``) from rest at the first reference
+point plus a start offset, with seeded noise on the measurement. Not a
+controller test: only a plausible, reproducible stream of records.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from groundstation.control.controller import ControlOutput, ControlStatus, EicBranch
+from groundstation.control.model import GRAVITY, TS, Z_ORIGIN_HEIGHT, Axis
+from groundstation.records import AxisStep, Command, CommandMode, StepRecord
+
+_K = np.array([13.746, 5.592])  # y high gain, DESIGN.md §2
+_U_MAX = 5.0  # [m/s²]
+_MASS = 0.032  # [kg]
+
+
+def lab_reference(t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Position (n, 3) [m] and velocity (n, 3) [m/s] of the lab mission at times t (n,) [s]."""
+    pos = np.stack(
+        [1.5 * np.cos(0.6 * t), 0.75 * np.sin(1.2 * t), 0.7 - 0.56 * np.cos(0.9 * t)], axis=1
+    )
+    vel = np.stack([-0.9 * np.sin(0.6 * t), 0.9 * np.cos(1.2 * t), 0.504 * np.sin(0.9 * t)], axis=1)
+    return pos, vel
+
+
+def synthetic_flight(
+    duration_s: float, *, ts: float = TS, seed: int = 0, with_events: bool = True
+) -> tuple[list[StepRecord], list[tuple[float, str, str]]]:
+    """``(steps, events)`` of a ``duration_s`` flight at period ``ts``; events: (t, level, text)."""
+    rng = np.random.default_rng(seed)
+    n = int(round(duration_s / ts))
+    t = np.arange(n) * ts
+    ref_p, ref_v = lab_reference(t)
+    p = ref_p[0] + np.array([0.3, -0.2, -0.4])
+    v = np.zeros(3)
+    steps: list[StepRecord] = []
+    axes = (Axis.X, Axis.Y, Axis.Z)
+    for k in range(n):
+        meas = p + rng.normal(0.0, 1e-3, 3)
+        e = np.stack([meas - ref_p[k], v - ref_v[k]], axis=1)  # (3, 2)
+        u = np.clip(-(e @ _K), -_U_MAX, _U_MAX)
+        err = np.linalg.norm(e[:, 0])
+        c = float(np.clip(err / 0.5, 0.0, 1.0))
+        branch = EicBranch.HIGH if c == 0.0 else EicBranch.MEDIUM_HIGH
+        offset = np.array([0.0, 0.0, Z_ORIGIN_HEIGHT])
+        axis_steps = tuple(
+            AxisStep(
+                axis=axes[i],
+                state=np.array([meas[i] - offset[i], v[i]]),
+                reference=np.array([ref_p[k, i] - offset[i], ref_v[k, i]]),
+                output=ControlOutput(
+                    u=float(u[i]),
+                    status=ControlStatus.OK,
+                    c=c,
+                    branch=branch,
+                    solve_time_s=float(5e-6 + 1e-6 * rng.random()),
+                    extra={"lp_rows": 78.0} if c > 0 else {},
+                ),
+            )
+            for i in range(3)
+        )
+        yaw = 0.0
+        pitch = float(u[0] / GRAVITY)
+        roll = float(-u[1] / GRAVITY)
+        half = np.array([roll, pitch, yaw]) / 2.0
+        cr, cp, cy = np.cos(half)
+        sr, sp, sy = np.sin(half)
+        quat = np.array(
+            [
+                sr * cp * cy - cr * sp * sy,
+                cr * sp * cy + sr * cp * sy,
+                cr * cp * sy - sr * sp * cy,
+                cr * cp * cy + sr * sp * sy,
+            ]
+        )
+        compute = float(2e-4 + 5e-5 * rng.random())
+        steps.append(
+            StepRecord(
+                t=float(t[k]),
+                phase="takeoff" if t[k] < 1.0 else "track",
+                position=meas.copy(),
+                velocity=v.copy(),
+                quaternion=quat,
+                reference_position=ref_p[k].copy(),
+                reference_velocity=ref_v[k].copy(),
+                axes=axis_steps,
+                command=None
+                if k == 0
+                else Command(
+                    mode=CommandMode.THRUST,
+                    roll=roll,
+                    pitch=pitch,
+                    yaw_rate=0.0,
+                    thrust=float(_MASS * (u[2] + GRAVITY)),
+                    z=float("nan"),
+                ),
+                compute_s=compute,
+                period_s=ts,
+                overrun=bool(k % 997 == 500),
+            )
+        )
+        p = p + ts * v + 0.5 * ts**2 * u
+        v = v + ts * u
+    events: list[tuple[float, str, str]] = []
+    if with_events and n:
+        events = [(0.0, "info", "takeoff"), (min(1.0, t[-1]), "info", "tracking")]
+        events.append((float(t[-1]), "warning", "synthetic flight ends"))
+    return steps, events

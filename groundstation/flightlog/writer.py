@@ -1,0 +1,461 @@
+"""Recording flight logs: MCAP, protobuf encoding, crash-tolerant (DESIGN.md §7).
+
+A log is an MCAP file (https://mcap.dev/spec) whose channels all use the
+``protobuf`` message encoding, so Foxglove and Rerun decode it without our code:
+
+=================  =============================================  =======================
+topic              schema                                         per
+=================  =============================================  =======================
+``/cf/pose``       ``foxglove.PoseInFrame`` (frame ``world``)     step
+``/tf``            ``foxglove.FrameTransform`` (``world → cf``)   step
+``/cf/velocity``   ``groundstation.flightlog.Velocity``           step
+``/reference``     ``groundstation.flightlog.Reference``          step
+``/control``       ``groundstation.flightlog.Control``            step (one entry per axis)
+``/command``       ``groundstation.flightlog.Command``            step with a command sent
+``/timing``        ``groundstation.flightlog.Timing``             step
+``/events``        ``foxglove.Log``                               event
+=================  =============================================  =======================
+
+Every message of step ``k`` carries MCAP ``sequence = k`` (mod 2³²) and
+``log_time = start_time_ns + t_k`` [ns], so a reader joins a step's messages
+exactly. Metadata records: ``run`` (what the caller passes: mission,
+controller, design hash, ``geofence_min``/``geofence_max`` as ``"x,y,z"`` in
+metres, …), ``versions`` (package, cflib, numpy, mcap, protobuf, Python) and
+``log`` (format version, start time). The mission file is an attachment.
+
+Crash tolerance: the open chunk is closed and handed to the operating system
+(``Writer.flush``) at least every ``flush_interval_s`` of the writer's clock,
+checked on every write, so a process killed by SIGKILL loses at most the last
+interval plus one step; ``fsync=True`` also survives a power cut, at the cost of
+a disk sync per interval. A file cut off this way has no summary and footer;
+``groundstation logs recover`` rewrites it into a complete one.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import os
+import platform
+import threading
+import time
+from collections.abc import Callable, Mapping
+from datetime import datetime, timezone
+from importlib import metadata as importlib_metadata
+from pathlib import Path
+from types import TracebackType
+from typing import IO, Any
+
+from foxglove_schemas_protobuf.FrameTransform_pb2 import FrameTransform
+from foxglove_schemas_protobuf.Log_pb2 import Log
+from foxglove_schemas_protobuf.PoseInFrame_pb2 import PoseInFrame
+from mcap.well_known import MessageEncoding, SchemaEncoding
+from mcap.writer import CompressionType
+from mcap.writer import Writer as McapWriter
+from mcap_protobuf.schema import build_file_descriptor_set
+
+from groundstation.errors import LogFileError
+from groundstation.flightlog.proto import flightlog_pb2 as pb
+from groundstation.records import StepRecord
+
+logger = logging.getLogger(__name__)
+
+FORMAT_VERSION = "1"
+"""Version of the topic/schema layout above; bump on incompatible changes."""
+
+PROFILE = "groundstation"
+"""MCAP header profile of our logs."""
+
+WORLD_FRAME = "world"
+BODY_FRAME = "cf"
+
+TOPIC_POSE = "/cf/pose"
+TOPIC_TF = "/tf"
+TOPIC_VELOCITY = "/cf/velocity"
+TOPIC_REFERENCE = "/reference"
+TOPIC_CONTROL = "/control"
+TOPIC_COMMAND = "/command"
+TOPIC_TIMING = "/timing"
+TOPIC_EVENTS = "/events"
+
+STEP_TOPICS = (
+    TOPIC_POSE,
+    TOPIC_TF,
+    TOPIC_VELOCITY,
+    TOPIC_REFERENCE,
+    TOPIC_CONTROL,
+    TOPIC_COMMAND,
+    TOPIC_TIMING,
+)
+"""Topics written by ``write_step`` (``/command`` only when a command was sent)."""
+
+_TOPIC_TYPES: dict[str, Any] = {
+    TOPIC_POSE: PoseInFrame,
+    TOPIC_TF: FrameTransform,
+    TOPIC_VELOCITY: pb.Velocity,
+    TOPIC_REFERENCE: pb.Reference,
+    TOPIC_CONTROL: pb.Control,
+    TOPIC_COMMAND: pb.Command,
+    TOPIC_TIMING: pb.Timing,
+    TOPIC_EVENTS: Log,
+}
+
+METADATA_RUN = "run"
+METADATA_VERSIONS = "versions"
+METADATA_LOG = "log"
+
+EVENT_LEVELS: dict[str, int] = {
+    "debug": Log.DEBUG,
+    "info": Log.INFO,
+    "warning": Log.WARNING,
+    "error": Log.ERROR,
+    "fatal": Log.FATAL,
+}
+"""Event level names accepted by ``FlightLogWriter.event`` → ``foxglove.Log.Level``."""
+
+_SEQUENCE_MODULUS = 2**32  # MCAP Message.sequence is uint32
+
+
+def software_versions() -> dict[str, str]:
+    """Versions of the software that produced a log (read from package metadata, no imports)."""
+    versions = {"python": platform.python_version(), "platform": platform.platform()}
+    for name in ("groundstation", "cflib", "numpy", "scipy", "mcap", "protobuf", "rerun-sdk"):
+        try:
+            versions[name] = importlib_metadata.version(name)
+        except importlib_metadata.PackageNotFoundError:
+            versions[name] = "not installed"
+    return versions
+
+
+def default_log_path(directory: str | Path = "logs", *, prefix: str = "flight") -> Path:
+    """``<directory>/<prefix>-YYYYMMDDTHHMMSSZ.mcap`` (UTC now); a suffix keeps it unique."""
+    stamp = datetime.now(timezone.utc).strftime("%Y%m%dT%H%M%SZ")
+    base = Path(directory) / f"{prefix}-{stamp}"
+    path = base.with_suffix(".mcap")
+    n = 1
+    while path.exists():
+        path = Path(f"{base}-{n}.mcap")
+        n += 1
+    return path
+
+
+def _set_stamp(stamp: Any, ns: int) -> None:
+    stamp.seconds, stamp.nanos = divmod(ns, 1_000_000_000)
+
+
+def _set_vec(vec: Any, values: Any) -> None:
+    vec.x, vec.y, vec.z = float(values[0]), float(values[1]), float(values[2])
+
+
+class FlightLogWriter:
+    """An open flight log; write steps and events, then ``close()`` (safe twice).
+
+    Use as a context manager or close in ``finally``: closing always writes the
+    summary and footer, so the file is complete even after an exception.
+
+    >>> with FlightLogWriter.open("logs/run.mcap", metadata={"mission": "lab"}) as log:
+    ...     log.event(0.0, "info", "takeoff")
+    ...     log.write_step(record)
+    """
+
+    def __init__(
+        self,
+        stream: IO[bytes],
+        *,
+        owns_stream: bool,
+        metadata: Mapping[str, str],
+        mission_text: str | None,
+        mission_name: str,
+        flush_interval_s: float,
+        fsync: bool,
+        start_time_ns: int,
+        chunk_size: int,
+        clock: Callable[[], float],
+    ) -> None:
+        self._stream = stream
+        self._owns_stream = owns_stream
+        self._flush_interval_s = flush_interval_s
+        self._fsync = fsync
+        self._clock = clock
+        self._lock = threading.Lock()
+        self._closed = False
+        self.start_time_ns = start_time_ns  # [ns, Unix epoch] wall time of t = 0
+        self.steps_written = 0
+        self.events_written = 0
+        self._event_sequence = 0
+
+        self._mcap = McapWriter(stream, chunk_size=chunk_size, compression=CompressionType.ZSTD)
+        self._mcap.start(profile=PROFILE, library=f"groundstation {_package_version()}")
+        self._channels: dict[str, int] = {}
+        for topic, message_type in _TOPIC_TYPES.items():
+            schema_id = self._mcap.register_schema(
+                name=message_type.DESCRIPTOR.full_name,
+                encoding=SchemaEncoding.Protobuf,
+                data=build_file_descriptor_set(message_type).SerializeToString(),
+            )
+            self._channels[topic] = self._mcap.register_channel(
+                topic=topic, message_encoding=MessageEncoding.Protobuf, schema_id=schema_id
+            )
+        self._mcap.add_metadata(METADATA_RUN, {str(k): str(v) for k, v in metadata.items()})
+        self._mcap.add_metadata(METADATA_VERSIONS, software_versions())
+        self._mcap.add_metadata(
+            METADATA_LOG,
+            {
+                "format_version": FORMAT_VERSION,
+                "start_time_ns": str(start_time_ns),
+                "start_time_utc": datetime.fromtimestamp(
+                    start_time_ns / 1e9, timezone.utc
+                ).isoformat(),
+                "flush_interval_s": repr(flush_interval_s),
+            },
+        )
+        if mission_text is not None:
+            self._mcap.add_attachment(
+                create_time=start_time_ns,
+                log_time=start_time_ns,
+                name=mission_name,
+                media_type="application/toml",
+                data=mission_text.encode("utf-8"),
+            )
+        self._sync()
+        self._last_flush = clock()
+
+    @classmethod
+    def open(
+        cls,
+        target: str | os.PathLike[str] | IO[bytes],
+        *,
+        metadata: Mapping[str, str],
+        mission_text: str | None = None,
+        mission_name: str = "mission.toml",
+        flush_interval_s: float = 0.5,
+        fsync: bool = False,
+        start_time_ns: int | None = None,
+        chunk_size: int = 1024 * 1024,
+        clock: Callable[[], float] = time.monotonic,
+    ) -> FlightLogWriter:
+        """Start a log at a path (parent directories created) or on a binary stream.
+
+        metadata: string key/values for the ``run`` record (mission, controller,
+            design_hash, geofence_min/geofence_max as ``"x,y,z"`` [m], …).
+        mission_text: the mission file's text, stored as attachment ``mission_name``.
+        flush_interval_s: longest time [s, ``clock``] between two flushes to the OS.
+        fsync: also ``os.fsync`` at every flush (power-cut safe; a stream must have a fileno).
+        start_time_ns: wall time of t = 0 [ns since the Unix epoch]; default now.
+        A stream passed in stays open after ``close()``; a path is closed.
+        """
+        if not flush_interval_s > 0:
+            raise LogFileError(
+                f"flush_interval_s must be > 0 (got {flush_interval_s}); use e.g. 0.5"
+            )
+        if start_time_ns is None:
+            start_time_ns = time.time_ns()
+        if isinstance(target, (str, os.PathLike)):
+            path = Path(target)
+            if path.is_dir():
+                raise LogFileError(
+                    f"log path {path} is a directory; give a file name such as {path}/run.mcap"
+                )
+            try:
+                path.parent.mkdir(parents=True, exist_ok=True)
+                stream: IO[bytes] = open(path, "wb")  # noqa: SIM115 - closed in close()
+            except OSError as exc:
+                raise LogFileError(
+                    f"cannot create log file {path}: {exc.strerror}; "
+                    "choose a writable location with --log"
+                ) from exc
+            owns = True
+        else:
+            stream, owns = target, False
+        try:
+            return cls(
+                stream,
+                owns_stream=owns,
+                metadata=metadata,
+                mission_text=mission_text,
+                mission_name=mission_name,
+                flush_interval_s=flush_interval_s,
+                fsync=fsync,
+                start_time_ns=start_time_ns,
+                chunk_size=chunk_size,
+                clock=clock,
+            )
+        except BaseException:
+            if owns:
+                stream.close()
+            raise
+
+    # -- writing --------------------------------------------------------------
+
+    @property
+    def closed(self) -> bool:
+        return self._closed
+
+    def write_step(self, record: StepRecord) -> None:
+        """Append one step: pose, transform, velocity, reference, control, command, timing."""
+        ns = self.start_time_ns + round(record.t * 1e9)
+        with self._lock:
+            self._check_open()
+            seq = self.steps_written % _SEQUENCE_MODULUS
+            add = self._mcap.add_message
+            ch = self._channels
+
+            pose = PoseInFrame(frame_id=WORLD_FRAME)
+            _set_stamp(pose.timestamp, ns)
+            _set_vec(pose.pose.position, record.position)
+            q = pose.pose.orientation
+            q.x, q.y, q.z, q.w = (float(v) for v in record.quaternion)
+            add(ch[TOPIC_POSE], ns, pose.SerializeToString(), ns, seq)
+
+            tf = FrameTransform(parent_frame_id=WORLD_FRAME, child_frame_id=BODY_FRAME)
+            _set_stamp(tf.timestamp, ns)
+            tf.translation.CopyFrom(pose.pose.position)
+            tf.rotation.CopyFrom(q)
+            add(ch[TOPIC_TF], ns, tf.SerializeToString(), ns, seq)
+
+            vel = pb.Velocity(frame_id=WORLD_FRAME)
+            _set_stamp(vel.timestamp, ns)
+            _set_vec(vel.linear, record.velocity)
+            add(ch[TOPIC_VELOCITY], ns, vel.SerializeToString(), ns, seq)
+
+            ref = pb.Reference()
+            _set_stamp(ref.timestamp, ns)
+            _set_vec(ref.position, record.reference_position)
+            _set_vec(ref.velocity, record.reference_velocity)
+            add(ch[TOPIC_REFERENCE], ns, ref.SerializeToString(), ns, seq)
+
+            control = pb.Control()
+            _set_stamp(control.timestamp, ns)
+            for axis_step in record.axes:
+                out = axis_step.output
+                entry = control.axes.add(
+                    axis=axis_step.axis.value,
+                    position=float(axis_step.state[0]),
+                    velocity=float(axis_step.state[1]),
+                    reference_position=float(axis_step.reference[0]),
+                    reference_velocity=float(axis_step.reference[1]),
+                    u=float(out.u),
+                    c=float(out.c),
+                    branch=out.branch.value,
+                    status=out.status.value,
+                    solve_time_s=float(out.solve_time_s),
+                )
+                if out.extra:
+                    entry.extra.update({k: float(v) for k, v in out.extra.items()})
+            add(ch[TOPIC_CONTROL], ns, control.SerializeToString(), ns, seq)
+
+            cmd = record.command
+            if cmd is not None:
+                command = pb.Command(
+                    mode=cmd.mode.value,
+                    roll=cmd.roll,
+                    pitch=cmd.pitch,
+                    yaw_rate=cmd.yaw_rate,
+                    thrust=cmd.thrust,
+                    z=cmd.z,
+                )
+                _set_stamp(command.timestamp, ns)
+                add(ch[TOPIC_COMMAND], ns, command.SerializeToString(), ns, seq)
+
+            timing = pb.Timing(
+                step=self.steps_written,
+                t=record.t,
+                phase=record.phase,
+                compute_s=record.compute_s,
+                period_s=record.period_s,
+                overrun=record.overrun,
+                has_command=cmd is not None,
+            )
+            _set_stamp(timing.timestamp, ns)
+            add(ch[TOPIC_TIMING], ns, timing.SerializeToString(), ns, seq)
+
+            self.steps_written += 1
+            self._maybe_flush()
+
+    def event(self, t: float, level: str, text: str) -> None:
+        """Record an event (``foxglove.Log``) at run time ``t`` [s]; level in ``EVENT_LEVELS``."""
+        if level not in EVENT_LEVELS:
+            raise LogFileError(
+                f"event level {level!r} is not one of {', '.join(EVENT_LEVELS)}; use one of them"
+            )
+        ns = self.start_time_ns + round(t * 1e9) if math.isfinite(t) else self.start_time_ns
+        message = Log(level=EVENT_LEVELS[level], message=text, name="groundstation")
+        _set_stamp(message.timestamp, ns)
+        with self._lock:
+            self._check_open()
+            self._mcap.add_message(
+                self._channels[TOPIC_EVENTS],
+                ns,
+                message.SerializeToString(),
+                ns,
+                self._event_sequence % _SEQUENCE_MODULUS,
+            )
+            self._event_sequence += 1
+            self.events_written += 1
+            self._maybe_flush()
+
+    def add_metadata(self, name: str, data: Mapping[str, str]) -> None:
+        """Add a metadata record, e.g. ``"metrics"`` at the end of a flight (flushed now)."""
+        with self._lock:
+            self._check_open()
+            self._mcap.add_metadata(name, {str(k): str(v) for k, v in data.items()})
+            self._sync()
+
+    def flush(self) -> None:
+        """Close the open chunk and hand everything to the OS now (``fsync`` if configured)."""
+        with self._lock:
+            self._check_open()
+            self._sync()
+
+    def close(self) -> None:
+        """Write the summary and footer and close a file we opened; a second call does nothing."""
+        with self._lock:
+            if self._closed:
+                return
+            self._closed = True
+            try:
+                self._mcap.finish()
+                self._stream.flush()
+                if self._owns_stream:
+                    os.fsync(self._stream.fileno())
+            finally:
+                if self._owns_stream:
+                    self._stream.close()
+            logger.debug(
+                "flight log closed: %d steps, %d events", self.steps_written, self.events_written
+            )
+
+    def __enter__(self) -> FlightLogWriter:
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        self.close()
+
+    # -- internals ------------------------------------------------------------
+
+    def _check_open(self) -> None:
+        if self._closed:
+            raise RuntimeError("the flight log is closed; open a new FlightLogWriter")
+
+    def _maybe_flush(self) -> None:
+        now = self._clock()
+        if now - self._last_flush >= self._flush_interval_s:
+            self._sync()
+            self._last_flush = now
+
+    def _sync(self) -> None:
+        self._mcap.flush()  # closes the open chunk (if it holds messages) and flushes the stream
+        if self._fsync:
+            os.fsync(self._stream.fileno())
+
+
+def _package_version() -> str:
+    try:
+        return importlib_metadata.version("groundstation")
+    except importlib_metadata.PackageNotFoundError:
+        return "unknown"
