@@ -1,0 +1,97 @@
+"""The one interface the flight loop talks to, whatever carries the packets.
+
+A driver connects (with a bounded timeout), reports preflight information,
+arms and disarms, keeps the latest pose sample with the time it arrived,
+sends :class:`~groundstation.records.Command` values (SI units; the
+conversion to cflib's units is the driver's job, see drivers/conventions.py),
+stops the motors and closes. Times are on the flight clock (``clock.now()``)
+so that a lock-step simulation and a real radio look the same to the loop.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from groundstation.records import Command
+
+
+@dataclass(frozen=True)
+class PoseSample:
+    """The latest state estimate received from the vehicle."""
+
+    t: float  # [s, flight clock] when the ground station received it
+    position: NDArray[np.float64]  # (3,) [m, world]
+    velocity: NDArray[np.float64]  # (3,) [m/s, world]
+    quaternion: NDArray[np.float64]  # (4,) x, y, z, w body → world
+    seq: int  # increases by one per received sample
+
+
+@dataclass(frozen=True)
+class PreflightInfo:
+    """What the vehicle reports before take-off."""
+
+    battery_v: float  # [V]; NaN if unknown
+    lighthouse_status: int  # lighthouse.status (2 = data reaching the estimator); -1 if absent
+    lighthouse_deck: bool  # a Lighthouse deck is attached
+    estimator_converged: bool  # the Kalman variances settled after the reset
+    estimator_settle_s: float  # [s] how long the convergence took
+    firmware_protocol: int  # CRTP protocol version; -1 if unknown
+    name: str  # link description (URI)
+
+
+class LinkLostError(RuntimeError):
+    """The link to the vehicle is gone; nothing more can be sent."""
+
+
+class Driver(ABC):
+    """What the loop needs from a vehicle link."""
+
+    uri: str
+
+    @abstractmethod
+    def connect(self, timeout_s: float) -> None:
+        """Open the link and wait at most ``timeout_s`` for it to be ready.
+
+        Raises groundstation.errors.ConnectTimeoutError when nothing answers in time,
+        FlightError for any other connection failure.
+        """
+
+    @abstractmethod
+    def preflight(self, estimator_timeout_s: float) -> PreflightInfo:
+        """Reset the estimator, wait for it to converge, read battery and Lighthouse status."""
+
+    @abstractmethod
+    def arm(self) -> None:
+        """Arm the motors (and release the firmware's thrust lock)."""
+
+    @abstractmethod
+    def disarm(self) -> None:
+        """Disarm (motors cannot spin until the next arm)."""
+
+    @abstractmethod
+    def latest_pose(self) -> PoseSample | None:
+        """The newest pose sample, or None before the first one."""
+
+    @abstractmethod
+    def battery_v(self) -> float:
+        """The latest battery voltage [V] (NaN if unknown)."""
+
+    @abstractmethod
+    def send(self, command: Command) -> None:
+        """Send one setpoint; raises LinkLostError if the link is gone."""
+
+    @abstractmethod
+    def stop_motors(self) -> None:
+        """Stop the motors now (stop setpoint). Never raises."""
+
+    @abstractmethod
+    def link_lost(self) -> str | None:
+        """Why the link was lost ('' never), or None while it is up."""
+
+    @abstractmethod
+    def close(self) -> None:
+        """Stop streaming and close the link. Safe to call twice, never raises."""

@@ -1,0 +1,1 @@
+"""Flying a mission: the injected clock, the timed loop, phases, failsafes, status, summary."""

@@ -1,0 +1,190 @@
+"""The flight's phases as one sampled reference: take off → go to start → track → land.
+
+A :class:`ReferencePlan` is the whole reference, sampled at ``Ts``, with a
+phase label per sample and, per axis, a contiguous ``(K + N, 2)`` buffer of
+reference states ``[p, v]`` in axis coordinates (z: height - 1.25 m), padded
+with the final state so that the preview window ``buffer[k : k + N]`` is a
+zero-copy view for every ``k < K``.
+
+Segments between fixed points follow the minimum-jerk profile
+``s(τ) = 10τ³ - 15τ⁴ + 6τ⁵`` (τ = t/T; zero velocity and acceleration at both
+ends), with analytic reference velocities; the track segment is the
+mission's trajectory, with its own velocity convention.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+from enum import Enum
+
+import numpy as np
+from numpy.typing import NDArray
+
+from groundstation.control.model import TS, Z_ORIGIN_HEIGHT
+from groundstation.mission import Mission
+
+logger = logging.getLogger(__name__)
+
+
+class Phase(str, Enum):
+    """What the flight is doing; the value is StepRecord.phase."""
+
+    CONNECT = "connect"
+    PREFLIGHT = "preflight"
+    ARM = "arm"
+    TAKEOFF = "takeoff"
+    GOTO = "goto"
+    TRACK = "track"
+    LAND = "land"
+    BLIND_LAND = "blind-land"
+    DISARM = "disarm"
+    CLOSE = "close"
+    DONE = "done"
+
+
+@dataclass(frozen=True)
+class ReferencePlan:
+    """A sampled reference with phase labels and per-axis preview buffers."""
+
+    Ts: float  # [s]
+    positions: NDArray[np.float64]  # (K, 3) [m, world]
+    velocities: NDArray[np.float64]  # (K, 3) [m/s, world]
+    phases: tuple[Phase, ...]  # (K,) the phase of each sample
+    buffers: tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]
+    # x, y, z: each (K + N, 2) [m, m/s] in axis coordinates, rows past K repeat the last state
+    horizon: int  # N
+
+    @property
+    def length(self) -> int:
+        """K, the number of samples (ticks) in the plan."""
+        return self.positions.shape[0]
+
+    def window(self, axis: int, k: int) -> NDArray[np.float64]:
+        """(N, 2) the preview window of axis 0/1/2 at sample k: a view, row 0 = x̄_k."""
+        return self.buffers[axis][k : k + self.horizon]
+
+    def phase_start(self, phase: Phase) -> int:
+        """The first sample of ``phase`` (−1 if the plan has none)."""
+        try:
+            return self.phases.index(phase)
+        except ValueError:
+            return -1
+
+
+def min_jerk(p0: NDArray[np.float64], p1: NDArray[np.float64], duration: float, Ts: float = TS):
+    """Samples t = 0, Ts, … < duration of the minimum-jerk path p0 → p1: (pos, vel), each (K, 3)."""
+    K = max(1, round(duration / Ts))
+    T = K * Ts
+    tau = (np.arange(K) * Ts / T)[:, None]
+    s = 10 * tau**3 - 15 * tau**4 + 6 * tau**5
+    ds = (30 * tau**2 - 60 * tau**3 + 30 * tau**4) / T
+    d = (np.asarray(p1, float) - np.asarray(p0, float))[None, :]
+    return p0[None, :] + s * d, ds * d
+
+
+def _hold(p: NDArray[np.float64], duration: float, Ts: float):
+    K = round(duration / Ts)
+    return np.repeat(np.asarray(p, float)[None, :], K, axis=0), np.zeros((K, 3))
+
+
+def _duration(distance: float, speed: float, minimum: float = 0.5) -> float:
+    # Mean speed of a minimum-jerk move is distance / T.
+    return max(minimum, distance / speed)
+
+
+def build_plan(
+    segments: list[tuple[Phase, NDArray[np.float64], NDArray[np.float64]]],
+    horizon: int,
+    Ts: float = TS,
+) -> ReferencePlan:
+    """Concatenate (phase, positions (K_i, 3), velocities (K_i, 3)) segments into a plan."""
+    segs = [s for s in segments if s[1].shape[0] > 0]
+    if not segs:
+        raise ValueError("a reference plan needs at least one sample")
+    pos = np.concatenate([s[1] for s in segs], axis=0)
+    vel = np.concatenate([s[2] for s in segs], axis=0)
+    phases: list[Phase] = []
+    for ph, p, _ in segs:
+        phases.extend([ph] * p.shape[0])
+    offset = np.array([0.0, 0.0, Z_ORIGIN_HEIGHT])
+    buffers = []
+    for i in range(3):
+        b = np.empty((pos.shape[0] + horizon, 2))
+        b[: pos.shape[0], 0] = pos[:, i] - offset[i]
+        b[: pos.shape[0], 1] = vel[:, i]
+        b[pos.shape[0] :, 0] = pos[-1, i] - offset[i]
+        b[pos.shape[0] :, 1] = 0.0
+        buffers.append(b)
+    return ReferencePlan(
+        Ts=Ts,
+        positions=pos,
+        velocities=vel,
+        phases=tuple(phases),
+        buffers=(buffers[0], buffers[1], buffers[2]),
+        horizon=horizon,
+    )
+
+
+def landing_segments(
+    mission: Mission, p_from: NDArray[np.float64], Ts: float = TS, hold_s: float | None = None
+) -> list[tuple[Phase, NDArray[np.float64], NDArray[np.float64]]]:
+    """Land from p_from: back inside the geofence if needed, hold, descend to the floor.
+
+    The horizontal target is p_from clamped into the geofence shrunk by its
+    margin (a breach lands inside); the descent ends at z = 0 at the
+    mission's descent speed.
+    """
+    fence = mission.geofence
+    m = mission.failsafe.geofence_margin_m
+    target = np.clip(np.asarray(p_from, float), fence.lo + m, fence.hi - m)
+    target[2] = max(min(float(p_from[2]), fence.hi[2] - m), mission.landing.cutoff_height_m)
+    segs = []
+    dist = float(np.linalg.norm(target - p_from))
+    if dist > 1e-3:
+        p, v = min_jerk(p_from, target, _duration(dist, mission.takeoff.transit_speed), Ts)
+        segs.append((Phase.LAND, p, v))
+    p, v = _hold(target, mission.landing.hold_s if hold_s is None else hold_s, Ts)
+    segs.append((Phase.LAND, p, v))
+    floor = target.copy()
+    floor[2] = 0.0
+    p, v = min_jerk(target, floor, _duration(float(target[2]), mission.landing.descent_speed), Ts)
+    segs.append((Phase.LAND, p, v))
+    # A short settle on the floor reference before the motors are stopped.
+    p, v = _hold(floor, 0.5, Ts)
+    segs.append((Phase.LAND, p, v))
+    return segs
+
+
+def mission_plan(
+    mission: Mission, p_ground: NDArray[np.float64], horizon: int, Ts: float = TS
+) -> ReferencePlan:
+    """The nominal plan from the vehicle's position on the floor p_ground (3,) [m]."""
+    tk = mission.takeoff
+    p0 = np.asarray(p_ground, float)
+    up = p0.copy()
+    up[2] = tk.height_m
+    segs = []
+    p, v = min_jerk(p0, up, _duration(abs(tk.height_m - p0[2]), tk.climb_speed, 1.0), Ts)
+    segs.append((Phase.TAKEOFF, p, v))
+    p, v = min_jerk(
+        up, tk.start, _duration(float(np.linalg.norm(tk.start - up)), tk.transit_speed), Ts
+    )
+    segs.append((Phase.GOTO, p, v))
+    p, v = _hold(tk.start, tk.hold_s, Ts)
+    segs.append((Phase.GOTO, p, v))
+    traj = mission.trajectory
+    start_offset = traj.start - tk.start
+    if np.linalg.norm(start_offset) > 1e-6:
+        # An explicit start away from the trajectory: fly there before tracking.
+        p, v = min_jerk(
+            tk.start,
+            traj.start,
+            _duration(float(np.linalg.norm(start_offset)), tk.transit_speed),
+            Ts,
+        )
+        segs.append((Phase.GOTO, p, v))
+    p, v = traj.sample(traj.times(Ts))
+    segs.append((Phase.TRACK, p, v))
+    segs.extend(landing_segments(mission, p[-1], Ts))
+    return build_plan(segs, horizon, Ts)
