@@ -1,0 +1,122 @@
+"""Extended interpolating control (eIC), tracking version (DESIGN.md §3), one axis.
+
+Three laws: high = preview tracker ``u_h = -K_h x + L_h R_k``; medium and low
+= setpoint LQRs ``u_j = -K_j x + L_j,sp x̄_k``. With ``e = x - x̄_k``:
+
+- ``e ∈ Ω_h``: ``c = 0``, ``u = sat(u_h(x))`` (branch HIGH);
+- ``e ∈ Ω_m``: ``min c`` s.t. ``F_m r ≤ c (g_m + F_m x̄_k)``,
+  ``F_h (x - r) ≤ (1 - c)(g_h + F_h x̄_k)``;
+  ``u = sat([-K_m r + c L_m,sp x̄_k] + [-K_h (x - r) + (1 - c) L_h R_k])`` (MEDIUM_HIGH);
+- otherwise: ``min c`` s.t. ``F_l r ≤ c g_l``, ``F_m (x - r) ≤ (1 - c)(g_m + F_m x̄_k)``;
+  ``u = sat([-K_l r + c L_l,sp x̄_k] + [-K_m (x - r) + (1 - c) L_m,sp x̄_k])`` (LOW_MEDIUM);
+- that LP infeasible (``x ∉ Ω_l``): ``u = sat(-K_l x + L_l,sp x̄_k)``, status
+  FALLBACK, ``c = 1`` (OUTSIDE).
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+
+import numpy as np
+from numpy.typing import NDArray
+
+from groundstation.control.controller import (
+    ControllerKind,
+    ControlOutput,
+    ControlStatus,
+    EicBranch,
+)
+from groundstation.control.design import AxisDesign
+from groundstation.control.ic import SET_TOL
+from groundstation.control.interpolation import interpolation_solver
+from groundstation.control.lqr_tracker import check_window, flat_preview_gain, window_rows_for
+
+logger = logging.getLogger(__name__)
+
+
+class EicController:
+    """eIC: high preview tracker, medium and low setpoint LQRs, two LPs (AxisController)."""
+
+    kind = ControllerKind.EIC
+
+    def __init__(self, design: AxisDesign, *, lp_method: str = "auto") -> None:
+        opts = design.options
+        high, med, low = design.high, design.medium, design.low
+        self.design = design
+        self.horizon = window_rows_for(opts.horizon, opts.preview_window)
+        self._kh0, self._kh1 = (float(v) for v in high.K)
+        self._km0, self._km1 = (float(v) for v in med.K)
+        self._kl0, self._kl1 = (float(v) for v in low.K)
+        self._gain_h = flat_preview_gain(high.preview, opts.preview_window)
+        self._sp_m = np.array(med.setpoint)
+        self._sp_l = np.array(low.setpoint)
+        self._Fh = np.ascontiguousarray(high.omega.F)
+        self._gh = np.ascontiguousarray(high.omega.g) + SET_TOL
+        self._Fm = np.ascontiguousarray(med.omega.F)
+        self._gm = np.ascontiguousarray(med.omega.g) + SET_TOL
+        self._lp_mh = interpolation_solver(med.omega, high.omega, method=lp_method)
+        self._lp_lm = interpolation_solver(low.omega, med.omega, method=lp_method)
+        self._zero = np.zeros(2)
+        self._u_max = float(design.model.u_max)
+
+    def reset(self) -> None:
+        """Stateless: nothing to forget."""
+
+    def step(self, x: NDArray[np.float64], window: NDArray[np.float64]) -> ControlOutput:
+        t0 = time.perf_counter()
+        w = window.ravel()
+        try:
+            p_h = float(self._gain_h @ w)
+        except ValueError:
+            check_window(window, self.horizon)
+            raise
+        x = np.asarray(x, dtype=float)
+        x0, x1 = float(x[0]), float(x[1])
+        xbar = window[0]
+        u_max = self._u_max
+        e = x - xbar
+        if np.all(self._Fh @ e <= self._gh):
+            u = p_h - self._kh0 * x0 - self._kh1 * x1
+            u = min(max(u, -u_max), u_max)
+            return ControlOutput(u, ControlStatus.OK, 0.0, EicBranch.HIGH, time.perf_counter() - t0)
+        xb0, xb1 = float(xbar[0]), float(xbar[1])
+        sp_m = float(self._sp_m[0]) * xb0 + float(self._sp_m[1]) * xb1
+        if np.all(self._Fm @ e <= self._gm):
+            res = self._lp_mh.solve(x, xbar, xbar)
+            if res.feasible:
+                c = res.c
+                r0, r1 = float(res.r[0]), float(res.r[1])
+                u = (
+                    -self._km0 * r0
+                    - self._km1 * r1
+                    + c * sp_m
+                    - self._kh0 * (x0 - r0)
+                    - self._kh1 * (x1 - r1)
+                    + (1.0 - c) * p_h
+                )
+                u = min(max(u, -u_max), u_max)
+                return ControlOutput(
+                    u, ControlStatus.OK, c, EicBranch.MEDIUM_HIGH, time.perf_counter() - t0
+                )
+            # e ∈ Ω_m within SET_TOL but the LP says no: treat as the outer branch.
+        sp_l = float(self._sp_l[0]) * xb0 + float(self._sp_l[1]) * xb1
+        res = self._lp_lm.solve(x, self._zero, xbar)
+        if not res.feasible:
+            u = sp_l - self._kl0 * x0 - self._kl1 * x1
+            u = min(max(u, -u_max), u_max)
+            return ControlOutput(
+                u, ControlStatus.FALLBACK, 1.0, EicBranch.OUTSIDE, time.perf_counter() - t0
+            )
+        c = res.c
+        r0, r1 = float(res.r[0]), float(res.r[1])
+        u = (
+            -self._kl0 * r0
+            - self._kl1 * r1
+            + c * sp_l
+            - self._km0 * (x0 - r0)
+            - self._km1 * (x1 - r1)
+            + (1.0 - c) * sp_m
+        )
+        u = min(max(u, -u_max), u_max)
+        return ControlOutput(u, ControlStatus.OK, c, EicBranch.LOW_MEDIUM, time.perf_counter() - t0)

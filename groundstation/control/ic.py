@@ -1,0 +1,94 @@
+"""Interpolating control (IC), tracking version (DESIGN.md §3), one axis.
+
+With ``e = x - x̄_k``: if ``e ∈ Ω_h``, ``c = 0`` and ``u = u_h(x)``, the
+saturated preview tracker. Otherwise solve (only Ω_h is shifted)
+
+    min c   s.t.  F_l r ≤ c g_l,   F_h (x - r) ≤ (1 - c)(g_h + F_h x̄_k),   0 ≤ c ≤ 1
+
+and apply ``u = sat([-K_l r + c L_l R_k] + [-K_h (x - r) + (1 - c) L_h R_k])``.
+If the LP is infeasible (``x ∉ Ω_l``) the step falls back to the saturated
+low-gain tracker ``sat(-K_l x + L_l R_k)`` with status FALLBACK and ``c = 1``.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+
+import numpy as np
+from numpy.typing import NDArray
+
+from groundstation.control.controller import (
+    ControllerKind,
+    ControlOutput,
+    ControlStatus,
+    EicBranch,
+)
+from groundstation.control.design import AxisDesign
+from groundstation.control.interpolation import interpolation_solver
+from groundstation.control.lqr_tracker import check_window, flat_preview_gain, window_rows_for
+
+logger = logging.getLogger(__name__)
+
+SET_TOL = 1e-9
+"""Slack [m, m/s] allowed when testing ``e ∈ Ω`` (the sets' rows are unit vectors)."""
+
+
+class IcController:
+    """IC between the high-gain and the low-gain preview trackers (AxisController)."""
+
+    kind = ControllerKind.IC
+
+    def __init__(self, design: AxisDesign, *, lp_method: str = "auto") -> None:
+        opts = design.options
+        high, low = design.high, design.low
+        self.design = design
+        self.horizon = window_rows_for(opts.horizon, opts.preview_window)
+        self._kh0, self._kh1 = (float(v) for v in high.K)
+        self._kl0, self._kl1 = (float(v) for v in low.K)
+        self._gain_h = flat_preview_gain(high.preview, opts.preview_window)
+        self._gain_l = flat_preview_gain(low.preview, opts.preview_window)
+        self._Fh = np.ascontiguousarray(high.omega.F)
+        self._gh = np.ascontiguousarray(high.omega.g) + SET_TOL
+        self._lp = interpolation_solver(low.omega, high.omega, method=lp_method)
+        self._zero = np.zeros(2)
+        self._u_max = float(design.model.u_max)
+
+    def reset(self) -> None:
+        """Stateless: nothing to forget."""
+
+    def step(self, x: NDArray[np.float64], window: NDArray[np.float64]) -> ControlOutput:
+        t0 = time.perf_counter()
+        w = window.ravel()
+        try:
+            p_h = float(self._gain_h @ w)
+        except ValueError:
+            check_window(window, self.horizon)
+            raise
+        x0, x1 = float(x[0]), float(x[1])
+        xbar = window[0]
+        u_max = self._u_max
+        if np.all(self._Fh @ (x - xbar) <= self._gh):
+            u = p_h - self._kh0 * x0 - self._kh1 * x1
+            u = min(max(u, -u_max), u_max)
+            return ControlOutput(u, ControlStatus.OK, 0.0, EicBranch.HIGH, time.perf_counter() - t0)
+        p_l = float(self._gain_l @ w)
+        res = self._lp.solve(np.asarray(x, dtype=float), self._zero, xbar)
+        if not res.feasible:
+            u = p_l - self._kl0 * x0 - self._kl1 * x1
+            u = min(max(u, -u_max), u_max)
+            return ControlOutput(
+                u, ControlStatus.FALLBACK, 1.0, EicBranch.OUTSIDE, time.perf_counter() - t0
+            )
+        c = res.c
+        r0, r1 = float(res.r[0]), float(res.r[1])
+        u = (
+            -self._kl0 * r0
+            - self._kl1 * r1
+            + c * p_l
+            - self._kh0 * (x0 - r0)
+            - self._kh1 * (x1 - r1)
+            + (1.0 - c) * p_h
+        )
+        u = min(max(u, -u_max), u_max)
+        return ControlOutput(u, ControlStatus.OK, c, EicBranch.LOW_HIGH, time.perf_counter() - t0)
