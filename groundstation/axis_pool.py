@@ -1,0 +1,288 @@
+"""The axis controllers of one vehicle, bound to a reference buffer: serial or a process pool.
+
+Both implementations answer ``step(states, k)``: for each axis ``a`` with
+state ``x_a = states[i]`` they return ``κ_a(x_a, R_k^a)`` where
+``R_k^a = buffer[a][k : k + N_a]`` is the preview window (row 0 = x̄_k).
+
+- ``SerialAxes`` steps the controllers one after the other in this process.
+- ``AxisPool`` (``--parallel``) keeps one persistent worker process per
+  axis. Each worker designs its own controller from ``(kind, axis,
+  options)`` (the design cache makes this cheap after the first run) and
+  receives a copy of its axis' reference buffer once, at start; per tick
+  only ``(k, p, v)`` (24 bytes) goes out over a pipe and
+  ``(u, status, c, branch, solve time)`` (26 bytes) comes back, so the
+  overhead is two small pipe messages per axis and a process wake-up.
+  ``ControlOutput.extra`` is not carried back.
+
+Workers use the ``spawn`` start method: the parent may run threads (the live
+progress display), which ``fork`` does not tolerate.
+"""
+
+from __future__ import annotations
+
+import importlib
+import logging
+import multiprocessing as mp
+import struct
+import time
+from collections.abc import Callable, Mapping, Sequence
+from typing import Any, Protocol
+
+import numpy as np
+from numpy.typing import NDArray
+
+from groundstation.control.controller import (
+    AxisController,
+    ControllerKind,
+    ControllerOptions,
+    ControlOutput,
+    ControlStatus,
+    EicBranch,
+)
+from groundstation.control.model import Axis
+from groundstation.errors import DesignError
+
+logger = logging.getLogger(__name__)
+
+ControllerFactory = Callable[[ControllerKind, Axis, ControllerOptions], AxisController]
+
+_REQUEST = struct.Struct("<qdd")  # k, p, v
+_REPLY = struct.Struct("<dBdBd")  # u, status index, c, branch index, solve_time_s
+_STATUSES = tuple(ControlStatus)
+_BRANCHES = tuple(EicBranch)
+_STOP = b"q"
+_RESET = b"r"
+
+
+def default_factory() -> ControllerFactory:
+    """``groundstation.control.factory.make_axis_controller`` (imported on use)."""
+    mod = importlib.import_module("groundstation.control.factory")
+    return mod.make_axis_controller  # type: ignore[no-any-return]
+
+
+class AxisSet(Protocol):
+    """Axis controllers bound to a reference buffer."""
+
+    axes: tuple[Axis, ...]
+    horizons: tuple[int, ...]  # rows of the window each controller needs
+
+    def step(self, states: NDArray[np.float64], k: int) -> tuple[ControlOutput, ...]:
+        """states: (n_axes, 2) [m, m/s] axis states; k: index of the current reference sample."""
+        ...
+
+    def reset(self) -> None: ...
+
+    def close(self) -> None: ...
+
+
+def _check_buffers(
+    axes: Sequence[Axis], references: Mapping[Axis, NDArray[np.float64]], horizons: Sequence[int]
+) -> None:
+    for axis, rows in zip(axes, horizons, strict=True):
+        buf = references[axis]
+        if buf.ndim != 2 or buf.shape[1] != 2:
+            raise ValueError(f"reference buffer of axis {axis.value} must be (M, 2)")
+        if rows > buf.shape[0]:
+            raise ValueError(
+                f"controller of axis {axis.value} needs {rows} window rows, buffer has "
+                f"{buf.shape[0]}; sample the trajectory with horizon >= {rows}"
+            )
+
+
+class SerialAxes:
+    """The controllers stepped in this process, one after the other."""
+
+    def __init__(
+        self,
+        controllers: Sequence[AxisController],
+        axes: Sequence[Axis],
+        references: Mapping[Axis, NDArray[np.float64]],
+    ) -> None:
+        self.axes = tuple(Axis(a) for a in axes)
+        self._controllers = tuple(controllers)
+        self.horizons = tuple(int(c.horizon) for c in self._controllers)
+        _check_buffers(self.axes, references, self.horizons)
+        self._plan = tuple(
+            (i, c, references[a], n)
+            for i, (c, a, n) in enumerate(
+                zip(self._controllers, self.axes, self.horizons, strict=True)
+            )
+        )
+
+    @classmethod
+    def build(
+        cls,
+        kind: ControllerKind,
+        axes: Sequence[Axis],
+        options: ControllerOptions,
+        references: Mapping[Axis, NDArray[np.float64]],
+        *,
+        factory: ControllerFactory | None = None,
+    ) -> SerialAxes:
+        make = factory or default_factory()
+        ctrls = [make(ControllerKind(kind), Axis(a), options) for a in axes]
+        return cls(ctrls, axes, references)
+
+    def step(self, states: NDArray[np.float64], k: int) -> tuple[ControlOutput, ...]:
+        return tuple(c.step(states[i], b[k : k + n]) for i, c, b, n in self._plan)
+
+    def reset(self) -> None:
+        for c in self._controllers:
+            c.reset()
+
+    def close(self) -> None:
+        """Nothing to release."""
+
+    def __enter__(self) -> SerialAxes:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def _worker(
+    conn: Any,
+    kind: ControllerKind,
+    axis: Axis,
+    options: ControllerOptions,
+    reference: NDArray[np.float64],
+    factory: ControllerFactory | None,
+) -> None:
+    """Worker process: design the controller, then answer step requests until told to stop."""
+    try:
+        make = factory or default_factory()
+        ctrl = make(kind, axis, options)
+        rows = int(ctrl.horizon)
+        if rows > reference.shape[0]:
+            raise ValueError(
+                f"axis {axis.value} needs {rows} rows, buffer has {reference.shape[0]}"
+            )
+        conn.send(("ready", rows))
+    except Exception as exc:  # reported to the parent, which raises
+        conn.send(("error", f"{type(exc).__name__}: {exc}"))
+        return
+    buf = np.ascontiguousarray(reference)
+    x = np.zeros(2)
+    unpack, pack = _REQUEST.unpack, _REPLY.pack
+    st_index = {s: i for i, s in enumerate(_STATUSES)}
+    br_index = {b: i for i, b in enumerate(_BRANCHES)}
+    recv, send = conn.recv_bytes, conn.send_bytes
+    while True:
+        try:
+            msg = recv()
+        except EOFError:
+            return
+        if len(msg) != _REQUEST.size:
+            if msg == _RESET:
+                ctrl.reset()
+                continue
+            return
+        k, x[0], x[1] = unpack(msg)
+        out = ctrl.step(x, buf[k : k + rows])
+        send(pack(out.u, st_index[out.status], out.c, br_index[out.branch], out.solve_time_s))
+
+
+class AxisPool:
+    """One persistent worker process per axis, each holding its own designed controller."""
+
+    def __init__(
+        self,
+        kind: ControllerKind,
+        axes: Sequence[Axis],
+        options: ControllerOptions,
+        references: Mapping[Axis, NDArray[np.float64]],
+        *,
+        factory: ControllerFactory | None = None,
+        start_timeout_s: float = 600.0,
+    ) -> None:
+        self.axes = tuple(Axis(a) for a in axes)
+        ctx = mp.get_context("spawn")
+        self._conns: list[Any] = []
+        self._procs: list[Any] = []
+        try:
+            for axis in self.axes:
+                parent, child = ctx.Pipe(duplex=True)
+                proc = ctx.Process(
+                    target=_worker,
+                    args=(
+                        child,
+                        ControllerKind(kind),
+                        axis,
+                        options,
+                        np.asarray(references[axis]),
+                        factory,
+                    ),
+                    name=f"axis-{axis.value}",
+                    daemon=True,
+                )
+                proc.start()
+                child.close()
+                self._conns.append(parent)
+                self._procs.append(proc)
+            horizons = []
+            deadline = time.monotonic() + start_timeout_s
+            for axis, conn in zip(self.axes, self._conns, strict=True):
+                if not conn.poll(max(0.0, deadline - time.monotonic())):
+                    raise DesignError(f"axis {axis.value} worker did not start in time")
+                tag, value = conn.recv()
+                if tag != "ready":
+                    raise DesignError(f"axis {axis.value} worker failed: {value}")
+                horizons.append(int(value))
+            self.horizons = tuple(horizons)
+        except BaseException:
+            self.close()
+            raise
+
+    def step(self, states: NDArray[np.float64], k: int) -> tuple[ControlOutput, ...]:
+        pack = _REQUEST.pack
+        for i, conn in enumerate(self._conns):
+            conn.send_bytes(pack(k, float(states[i, 0]), float(states[i, 1])))
+        outs = []
+        for conn in self._conns:
+            u, si, c, bi, ts = _REPLY.unpack(conn.recv_bytes())
+            outs.append(
+                ControlOutput(u=u, status=_STATUSES[si], c=c, branch=_BRANCHES[bi], solve_time_s=ts)
+            )
+        return tuple(outs)
+
+    def reset(self) -> None:
+        for conn in self._conns:
+            conn.send_bytes(_RESET)
+
+    def close(self) -> None:
+        """Stop the workers (idempotent)."""
+        for conn in self._conns:
+            try:
+                conn.send_bytes(_STOP)
+            except (OSError, ValueError):
+                pass
+        for proc in self._procs:
+            proc.join(timeout=5.0)
+            if proc.is_alive():
+                proc.terminate()
+                proc.join(timeout=1.0)
+        for conn in self._conns:
+            conn.close()
+        self._conns, self._procs = [], []
+
+    def __enter__(self) -> AxisPool:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def make_axis_set(
+    kind: ControllerKind | str,
+    axes: Sequence[Axis],
+    options: ControllerOptions,
+    references: Mapping[Axis, NDArray[np.float64]],
+    *,
+    parallel: bool = False,
+    factory: ControllerFactory | None = None,
+) -> SerialAxes | AxisPool:
+    """Serial controllers, or the process pool when ``parallel``."""
+    k = ControllerKind(kind)
+    if parallel:
+        return AxisPool(k, axes, options, references, factory=factory)
+    return SerialAxes.build(k, axes, options, references, factory=factory)

@@ -1,0 +1,1 @@
+"""Benchmarks: the paper's tables (paper.py) and controller speed (speed.py)."""

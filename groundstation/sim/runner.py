@@ -1,0 +1,320 @@
+"""Closed-loop simulation: reference → axis controllers → cascade → plant, at 100 Hz.
+
+For ``k = 0 … K-1`` (``t_k = k Ts``, ``K = duration / Ts``):
+
+1. the plant is measured: per axis ``x_k = [p, v]`` (z in axis coordinates,
+   height - 1.25 m; optional seeded noise);
+2. the whole cascade step is timed: each axis controller maps ``x_k`` and
+   its preview window ``R_k`` (row 0 = ``x̄_k``) to ``u_k``, then the cascade
+   turns the accelerations into attitude and thrust (planar:
+   ``φ̄ = -a_y/g``, ``F_T = m (a_z + g)``; 3D: with the measured yaw);
+3. the plant runs for ``Ts`` holding that setpoint.
+
+The run starts at the state-space origin (y = 0, height 1.25 m, at rest),
+so the initial convergence to the reference is part of the run, as in the
+paper. Results are arrays (``SimResult``), convertible to StepRecords for
+the log; metrics use the fast array path of groundstation.metrics.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+from groundstation.axis_pool import ControllerFactory, make_axis_set
+from groundstation.control.cascade import (
+    MAX_TILT,
+    planar_attitude_thrust,
+)
+from groundstation.control.controller import (
+    ControllerKind,
+    ControllerOptions,
+    ControlOutput,
+    ControlStatus,
+    EicBranch,
+)
+from groundstation.control.model import TS, Z_ORIGIN_HEIGHT, Axis
+from groundstation.errors import UserInputError
+from groundstation.metrics import AxisSeries, RunMetrics, metrics_from_arrays
+from groundstation.records import AxisStep, Command, CommandMode, StepRecord
+from groundstation.sim import planar as planar_plant
+from groundstation.trajectory import PLANAR_AXES, SPATIAL_AXES, Trajectory
+
+logger = logging.getLogger(__name__)
+
+ProgressCallback = Callable[[int, int], None]
+"""Called as ``progress(steps_done, steps_total)`` every few steps."""
+
+_STATUSES = tuple(ControlStatus)
+_BRANCHES = tuple(EicBranch)
+_ST_INDEX = {s: i for i, s in enumerate(_STATUSES)}
+_BR_INDEX = {b: i for i, b in enumerate(_BRANCHES)}
+
+
+@dataclass(frozen=True)
+class SimConfig:
+    """One simulation run."""
+
+    controller: ControllerKind
+    model: str  # "planar" | "3d"
+    trajectory: Trajectory
+    options: ControllerOptions = ControllerOptions()
+    seed: int = 0
+    noise: bool = False
+    parallel: bool = False
+    Ts: float = TS  # [s] outer loop period
+    planar_params: planar_plant.PlanarParams = planar_plant.PlanarParams()
+    noise_model: planar_plant.NoiseModel = planar_plant.NoiseModel()
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "controller", ControllerKind(self.controller))
+        if self.model not in ("planar", "3d"):
+            raise UserInputError(f"--model must be 'planar' or '3d', got {self.model!r}")
+        want = PLANAR_AXES if self.model == "planar" else SPATIAL_AXES
+        if tuple(self.trajectory.axes) != want:
+            raise UserInputError(
+                f"trajectory {self.trajectory.name!r} controls axes "
+                f"{[a.value for a in self.trajectory.axes]}, the {self.model} model needs "
+                f"{[a.value for a in want]}; build it with model={self.model!r}"
+            )
+
+
+@dataclass(frozen=True)
+class SimResult:
+    """A finished run, as arrays; K steps, n controlled axes."""
+
+    config: SimConfig
+    axes: tuple[Axis, ...]
+    t: NDArray[np.float64]  # (K,) [s]
+    state: NDArray[np.float64]  # (K, n, 2) [m, m/s] measured axis states x_k
+    reference: NDArray[np.float64]  # (K, n, 2) [m, m/s] x̄_k
+    u: NDArray[np.float64]  # (K, n) [m/s²]
+    c: NDArray[np.float64]  # (K, n) interpolation coefficients
+    status: NDArray[np.int8]  # (K, n) index into ControlStatus
+    branch: NDArray[np.int8]  # (K, n) index into EicBranch
+    solve_time_s: NDArray[np.float64]  # (K, n) [s] per axis, as the controllers measured it
+    compute_s: NDArray[np.float64]  # (K,) [s] the whole cascade step
+    position: NDArray[np.float64]  # (K, 3) [m, world] true position
+    velocity: NDArray[np.float64]  # (K, 3) [m/s, world] true velocity
+    quaternion: NDArray[np.float64]  # (K, 4) x, y, z, w true attitude
+    reference_position: NDArray[np.float64]  # (K, 3) [m, world]
+    reference_velocity: NDArray[np.float64]  # (K, 3) [m/s, world]
+    command: NDArray[np.float64]  # (K, 3) roll [rad], pitch [rad], thrust [N]
+    wall_s: float  # [s] wall time of the loop (excluding controller design)
+    setup_s: float  # [s] controller design / pool start
+    metrics: RunMetrics = field(repr=False)
+
+    @property
+    def steps(self) -> int:
+        return int(self.t.shape[0])
+
+    def records(self) -> Iterator[StepRecord]:
+        """The run as StepRecords (what the log writer and the metrics from logs take)."""
+        Ts = self.config.Ts
+        for k in range(self.steps):
+            axes = tuple(
+                AxisStep(
+                    axis=a,
+                    state=self.state[k, i],
+                    reference=self.reference[k, i],
+                    output=ControlOutput(
+                        u=float(self.u[k, i]),
+                        status=_STATUSES[self.status[k, i]],
+                        c=float(self.c[k, i]),
+                        branch=_BRANCHES[self.branch[k, i]],
+                        solve_time_s=float(self.solve_time_s[k, i]),
+                    ),
+                )
+                for i, a in enumerate(self.axes)
+            )
+            roll, pitch, thrust = self.command[k]
+            yield StepRecord(
+                t=float(self.t[k]),
+                phase="track",
+                position=self.position[k],
+                velocity=self.velocity[k],
+                quaternion=self.quaternion[k],
+                reference_position=self.reference_position[k],
+                reference_velocity=self.reference_velocity[k],
+                axes=axes,
+                command=Command(
+                    CommandMode.THRUST, float(roll), float(pitch), 0.0, float(thrust), float("nan")
+                ),
+                compute_s=float(self.compute_s[k]),
+                period_s=Ts,
+                overrun=bool(self.compute_s[k] > Ts),
+            )
+
+
+def _quat_roll(phi: float) -> tuple[float, float, float, float]:
+    return (math.sin(phi / 2.0), 0.0, 0.0, math.cos(phi / 2.0))
+
+
+class _PlanarAdapter:
+    """The planar plant behind the runner's small plant interface."""
+
+    def __init__(self, cfg: SimConfig, rng: np.random.Generator) -> None:
+        self.params = cfg.planar_params
+        self.state = planar_plant.PlanarState.at_axis_origin()
+        self.noise = cfg.noise_model if cfg.noise else None
+        self.rng = rng
+        self.mass = self.params.mass
+
+    def measure(self, out: NDArray[np.float64]) -> float:
+        m = planar_plant.measure(self.state, noise=self.noise, rng=self.rng)
+        out[0] = m[0:2]
+        out[1] = m[2:4]
+        return 0.0
+
+    def truth(
+        self,
+    ) -> tuple[
+        tuple[float, float, float], tuple[float, float, float], tuple[float, float, float, float]
+    ]:
+        s = self.state
+        return (0.0, s.y, s.z), (0.0, s.vy, s.vz), _quat_roll(s.phi)
+
+    def cascade(self, u: list[float], yaw: float) -> tuple[float, float, float]:
+        sp = planar_attitude_thrust(
+            u[0], u[1], mass=self.mass, g=self.params.g, max_tilt=MAX_TILT, f_max=self.params.f_max
+        )
+        return sp.roll, sp.pitch, sp.thrust
+
+    def advance(self, roll: float, pitch: float, thrust: float, dt: float) -> None:
+        self.state = planar_plant.advance(
+            self.state, roll_ref=roll, thrust=thrust, params=self.params, duration=dt
+        )
+
+
+def _make_plant(cfg: SimConfig, rng: np.random.Generator):  # noqa: ANN202 - internal
+    if cfg.model == "planar":
+        return _PlanarAdapter(cfg, rng)
+    from groundstation.sim.spatial import SpatialAdapter  # the 3D Crazyflie plant
+
+    return SpatialAdapter(cfg, rng)
+
+
+def simulate(
+    cfg: SimConfig,
+    *,
+    factory: ControllerFactory | None = None,
+    progress: ProgressCallback | None = None,
+    progress_every: int = 50,
+) -> SimResult:
+    """Run ``cfg`` in closed loop and compute its metrics."""
+    traj = cfg.trajectory
+    rng = np.random.default_rng(cfg.seed)
+    axes = tuple(traj.axes)
+    n = len(axes)
+    t_setup = time.perf_counter()
+    # Sample with a generous horizon first: controllers report the rows they need.
+    rows_needed = cfg.options.horizon + 64  # N, N+1 (terminal) or a coarse grid
+    buf = traj.sample(Ts=cfg.Ts, horizon=rows_needed)
+    ctrl = make_axis_set(
+        cfg.controller, axes, cfg.options, buf.states, parallel=cfg.parallel, factory=factory
+    )
+    setup_s = time.perf_counter() - t_setup
+    try:
+        plant = _make_plant(cfg, rng)
+        K = buf.steps
+        state = np.zeros((K, n, 2))
+        u_arr = np.zeros((K, n))
+        c_arr = np.zeros((K, n))
+        st_arr = np.zeros((K, n), dtype=np.int8)
+        br_arr = np.zeros((K, n), dtype=np.int8)
+        solve = np.zeros((K, n))
+        compute = np.zeros(K)
+        pos = np.zeros((K, 3))
+        vel = np.zeros((K, 3))
+        quat = np.zeros((K, 4))
+        cmd = np.zeros((K, 3))
+        x = np.zeros((n, 2))
+        step = ctrl.step
+        perf = time.perf_counter
+        t_wall = perf()
+        for k in range(K):
+            yaw = plant.measure(x)
+            p, v, q = plant.truth()
+            pos[k], vel[k], quat[k] = p, v, q
+            state[k] = x
+            t0 = perf()
+            outs = step(x, k)
+            roll, pitch, thrust = plant.cascade([o.u for o in outs], yaw)
+            compute[k] = perf() - t0
+            cmd[k] = (roll, pitch, thrust)
+            for i, o in enumerate(outs):
+                u_arr[k, i] = o.u
+                c_arr[k, i] = o.c
+                st_arr[k, i] = _ST_INDEX[o.status]
+                br_arr[k, i] = _BR_INDEX[o.branch]
+                solve[k, i] = o.solve_time_s
+            plant.advance(roll, pitch, thrust, cfg.Ts)
+            if progress is not None and (k + 1) % progress_every == 0:
+                progress(k + 1, K)
+        wall_s = perf() - t_wall
+        if progress is not None:
+            progress(K, K)
+    finally:
+        ctrl.close()
+    ref = np.stack([buf.states[a][:K] for a in axes], axis=1)
+    series = [
+        AxisSeries(
+            axis=a,
+            state=state[:, i],
+            reference=ref[:, i],
+            u=u_arr[:, i],
+            ok=st_arr[:, i] == _ST_INDEX[ControlStatus.OK],
+        )
+        for i, a in enumerate(axes)
+    ]
+    metrics = metrics_from_arrays(
+        controller=cfg.controller.value,
+        model=cfg.model,
+        trajectory=traj.name,
+        omega=traj.omega,
+        series=series,
+        w=cfg.Ts,
+        compute_s=compute,
+        preset=cfg.options.preset,
+        overruns=int(np.count_nonzero(compute > cfg.Ts)),
+        extra={
+            "preset": cfg.options.preset.value,
+            "velocity_reference": traj.velocity_reference.value,
+            "parallel": cfg.parallel,
+            "noise": cfg.noise,
+            "seed": cfg.seed,
+            "wall_s": wall_s,
+            "setup_s": setup_s,
+        },
+    )
+    return SimResult(
+        config=cfg,
+        axes=axes,
+        t=buf.t.copy(),
+        state=state,
+        reference=ref,
+        u=u_arr,
+        c=c_arr,
+        status=st_arr,
+        branch=br_arr,
+        solve_time_s=solve,
+        compute_s=compute,
+        position=pos,
+        velocity=vel,
+        quaternion=quat,
+        reference_position=np.array(buf.position),
+        reference_velocity=np.array(buf.velocity),
+        command=cmd,
+        wall_s=wall_s,
+        setup_s=setup_s,
+        metrics=metrics,
+    )
+
+
+__all__ = ["SimConfig", "SimResult", "simulate", "Z_ORIGIN_HEIGHT"]
