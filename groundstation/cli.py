@@ -24,3 +24,7 @@ app = typer.Typer(
 from groundstation.commands.bench import bench_app  # noqa: E402
 
 app.add_typer(bench_app, name="bench")
+
+from groundstation.commands.logs import logs_app  # noqa: E402
+
+app.add_typer(logs_app, name="logs")

@@ -1,0 +1,241 @@
+"""``groundstation logs info|verify|recover LOG``: inspect, check and repair flight logs."""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+from pathlib import Path
+from typing import Annotated, Any
+
+import typer
+
+from groundstation.commands.common import handle_errors
+from groundstation.errors import LogFileError
+
+logger = logging.getLogger(__name__)
+
+logs_app = typer.Typer(
+    help="Flight logs (MCAP): info (summary and metrics), verify (integrity), recover (repair).",
+    no_args_is_help=True,
+)
+
+LogArg = Annotated[Path, typer.Argument(help="An MCAP flight log, e.g. logs/flight-….mcap.")]
+
+_METRIC_KEYS = ("steps", "duration_s", "J", "ISE", "E", "control_actions", "overruns")
+
+
+def metrics_of_log(log: Any) -> Any:
+    """RunMetrics recomputed from a FlightLog's steps, with the run metadata it recorded."""
+    from groundstation.control.model import WeightPreset
+    from groundstation.metrics import metrics_from_records
+
+    run = log.run
+    try:
+        omega = float(run.get("omega", "nan"))
+    except ValueError:
+        omega = math.nan
+    preset = run.get("preset", WeightPreset.AS_FLOWN.value)
+    if preset not in {p.value for p in WeightPreset}:
+        raise LogFileError(
+            f"the log's run metadata has preset={preset!r}, which is not one of "
+            f"{', '.join(p.value for p in WeightPreset)}: cannot recompute its metrics"
+        )
+    phases_text = run.get("metric_phases")
+    phases = tuple(p for p in phases_text.split(",") if p) if phases_text else ("track",)
+    return metrics_from_records(
+        log.steps,
+        controller=run.get("controller", "unknown"),
+        model=run.get("model", "flight"),
+        trajectory=run.get("trajectory", run.get("mission", "")),
+        omega=omega,
+        preset=preset,
+        phases=phases,
+    )
+
+
+def recorded_metrics(log: Any) -> dict[str, Any] | None:
+    """The metrics JSON the run stored at its end (metadata ``metrics``, key ``json``), if any."""
+    text = log.metadata.get("metrics", {}).get("json")
+    if not text:
+        return None
+    try:
+        value = json.loads(text)
+    except json.JSONDecodeError:
+        return None
+    return value if isinstance(value, dict) else None
+
+
+def _compare(recomputed: dict[str, Any], recorded: dict[str, Any]) -> list[str]:
+    """Keys where the recorded metrics differ from the recomputed ones (rel. 1e-9)."""
+    diffs = []
+    for key in _METRIC_KEYS:
+        a, b = recomputed.get(key), recorded.get(key)
+        if a is None or b is None:
+            continue
+        if not math.isclose(float(a), float(b), rel_tol=1e-9, abs_tol=1e-12):
+            diffs.append(f"{key}: log {a!r} vs recorded {b!r}")
+    return diffs
+
+
+@logs_app.command("info")
+@handle_errors
+def info(
+    log_path: LogArg,
+    as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
+) -> None:
+    """Duration, topics, message counts, metadata and the metrics recomputed from the log."""
+    from groundstation.flightlog.reader import read_flight_log
+
+    log = read_flight_log(log_path, allow_damaged=True)
+    metrics = metrics_of_log(log).to_json() if log.steps else None
+    recorded = recorded_metrics(log)
+    diffs = _compare(metrics, recorded) if metrics is not None and recorded else []
+    out: dict[str, Any] = {
+        "file": str(log_path),
+        "size_bytes": log_path.stat().st_size,
+        "complete": log.complete,
+        "damage": log.damage,
+        "profile": log.profile,
+        "library": log.library,
+        "duration_s": log.duration_s,
+        "steps": len(log.steps),
+        "incomplete_steps": log.incomplete_steps,
+        "events": len(log.events),
+        "topics": {t.topic: {"schema": t.schema, "messages": t.messages} for t in log.topics},
+        "metadata": log.metadata,
+        "attachments": [
+            {"name": a.name, "media_type": a.media_type, "bytes": len(a.data)}
+            for a in log.attachments
+        ],
+        "metrics": metrics,
+        "recorded_metrics_match": None if recorded is None else not diffs,
+    }
+    if as_json:
+        typer.echo(json.dumps(out, indent=2, default=_json_default))
+        return
+    typer.echo(f"{log_path}  ({out['size_bytes'] / 1e6:.2f} MB, {log.library})")
+    if not log.complete:
+        typer.secho(
+            f"warning: the file is damaged or cut off ({log.damage}); showing its intact part. "
+            f"Repair it with `groundstation logs recover {log_path}`.",
+            fg=typer.colors.YELLOW,
+            err=True,
+        )
+    typer.echo(
+        f"duration {log.duration_s:.2f} s, {len(log.steps)} steps, {len(log.events)} events"
+        + (f", {log.incomplete_steps} incomplete steps" if log.incomplete_steps else "")
+    )
+    typer.echo("topics:")
+    for t in log.topics:
+        typer.echo(f"  {t.topic:<16} {t.messages:>8}  {t.schema}")
+    for name, record in log.metadata.items():
+        typer.echo(f"{name}: " + ", ".join(f"{k}={v}" for k, v in record.items()))
+    for a in log.attachments:
+        typer.echo(f"attachment: {a.name} ({a.media_type}, {len(a.data)} bytes)")
+    for e in log.events[:20]:
+        typer.echo(f"  event t={e.t:8.3f} s [{e.level}] {e.text}")
+    if len(log.events) > 20:
+        typer.echo(f"  … {len(log.events) - 20} more events")
+    if metrics is None:
+        typer.echo("metrics: no steps in this log")
+        return
+    typer.echo(
+        f"metrics ({metrics['steps']} steps in phases used for metrics, "
+        f"{metrics['duration_s']:.2f} s): J={metrics['J']:.4f} ISE={metrics['ISE']:.4f} "
+        f"E={metrics['E']:.4f}"
+    )
+    for axis, m in metrics["per_axis"].items():
+        typer.echo(f"  {axis}: ISE={m['ISE']:.4f} E={m['E']:.4f} J={m['J']:.4f}")
+    c = metrics["compute"]
+    typer.echo(
+        f"compute: total {c['total_s']:.3f} s, mean {c['mean_ms']:.3f} ms, median "
+        f"{c['median_ms']:.3f} ms, p99 {c['p99_ms']:.3f} ms, max {c['max_ms']:.3f} ms; "
+        f"control actions {metrics['control_actions']}, overruns {metrics['overruns']}, "
+        f"infeasible steps {metrics['infeasible_steps']}"
+    )
+    if recorded is not None:
+        if diffs:
+            typer.secho(
+                "metrics recorded at the end of the run DIFFER: " + "; ".join(diffs),
+                fg=typer.colors.RED,
+            )
+        else:
+            typer.echo("metrics recorded at the end of the run: equal to the recomputed ones")
+
+
+def _json_default(value: Any) -> Any:
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return str(value)
+
+
+@logs_app.command("verify")
+@handle_errors
+def verify(log_path: LogArg) -> None:
+    """Check structure, CRCs, summary and decoding; exit 1 if damaged, 2 if not an MCAP file."""
+    from groundstation.flightlog.integrity import verify_log
+
+    report = verify_log(log_path, name=str(log_path))
+    span = (
+        (report.end_ns - report.start_ns) / 1e9
+        if report.start_ns is not None and report.end_ns is not None
+        else 0.0
+    )
+    typer.echo(
+        f"{log_path}: {report.size} bytes, {report.chunks} chunks, {report.messages} messages "
+        f"on {report.channels} channels over {span:.2f} s, {report.attachments} attachments, "
+        f"{report.metadata} metadata records"
+    )
+    if report.ok:
+        typer.echo("ok: structure, CRCs, summary and message decoding all check out")
+        return
+    for problem in report.problems:
+        typer.secho(f"problem: {problem}", fg=typer.colors.RED, err=True)
+    typer.secho(
+        f"damaged: {len(report.problems)} problem(s). "
+        f"`groundstation logs recover {log_path}` rewrites the intact part into a valid file.",
+        fg=typer.colors.RED,
+        err=True,
+    )
+    raise typer.Exit(1)
+
+
+@logs_app.command("recover")
+@handle_errors
+def recover(
+    log_path: LogArg,
+    out: Annotated[
+        Path | None,
+        typer.Option("-o", "--out", help="Output file (default: LOG with .recovered.mcap)."),
+    ] = None,
+    force: Annotated[bool, typer.Option("--force", help="Overwrite OUT if it exists.")] = False,
+) -> None:
+    """Rewrite a log cut off by a crash into a valid MCAP (same schemas, channels, metadata)."""
+    from groundstation.flightlog.integrity import recover_log, verify_log
+
+    target = out if out is not None else log_path.with_name(log_path.stem + ".recovered.mcap")
+    if target.exists() and not force:
+        raise LogFileError(f"{target} already exists; pass --force or choose another -o path")
+    report = recover_log(log_path, target, name=str(log_path))
+    span = (
+        (report.end_ns - report.start_ns) / 1e9
+        if report.start_ns is not None and report.end_ns is not None
+        else 0.0
+    )
+    if report.was_complete:
+        typer.echo(f"{log_path} was already complete; rewritten as is")
+    else:
+        typer.echo(f"{log_path}: {report.damage}")
+    typer.echo(
+        f"recovered {report.messages} messages ({span:.2f} s), discarded {report.bytes_discarded} "
+        f"bytes at the end → {target}"
+    )
+    for topic, n in sorted(report.per_topic.items()):
+        typer.echo(f"  {topic:<16} {n:>8}")
+    check = verify_log(target, name=str(target))
+    if not check.ok:
+        for problem in check.problems:
+            typer.secho(f"problem in the output: {problem}", fg=typer.colors.RED, err=True)
+        raise typer.Exit(1)
+    typer.echo("output verified: ok")
