@@ -28,3 +28,7 @@ app.add_typer(bench_app, name="bench")
 from groundstation.commands.logs import logs_app  # noqa: E402
 
 app.add_typer(logs_app, name="logs")
+
+from groundstation.commands.sim import sim_command  # noqa: E402
+
+app.command("sim")(sim_command)

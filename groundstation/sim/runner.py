@@ -31,6 +31,7 @@ from groundstation.axis_pool import ControllerFactory, make_axis_set
 from groundstation.control.cascade import (
     MAX_TILT,
     planar_attitude_thrust,
+    spatial_attitude_thrust,
 )
 from groundstation.control.controller import (
     ControllerKind,
@@ -192,12 +193,57 @@ class _PlanarAdapter:
         )
 
 
-def _make_plant(cfg: SimConfig, rng: np.random.Generator):  # noqa: ANN202 - internal
+SPATIAL_PREROLL_S = 3.0
+"""[s] the 3D Crazyflie first hovers at the axis origin under its on-board position
+controller, so that the run starts there at rest with the motors spun up."""
+
+
+class _SpatialAdapter:
+    """The 3D Crazyflie plant (groundstation.sim.quadrotor) in RPYT mode.
+
+    Our cascade gives (φ̄, θ̄, F_T); F_T becomes the base PWM ``f⁻¹(F_T / 4)``
+    (drivers.conventions, the same curve the real link uses); yaw rate 0. The
+    controllers see the on-board estimate (Lighthouse-like noise with
+    ``--noise``, the true state without).
+    """
+
+    def __init__(self, cfg: SimConfig, rng: np.random.Generator) -> None:
+        from drivers.conventions import pwm_from_motor_thrust
+        from groundstation.sim.quadrotor import Quadrotor
+
+        self._pwm = pwm_from_motor_thrust
+        seed = int(rng.integers(0, 2**31 - 1))
+        self.quad = Quadrotor(seed=seed, position=(0.0, 0.0, Z_ORIGIN_HEIGHT), noise=cfg.noise)
+        self.mass = self.quad.params.mass
+        self.g = self.quad.params.gravity
+        self.quad.set_position(0.0, 0.0, Z_ORIGIN_HEIGHT, 0.0)
+        self.quad.advance(SPATIAL_PREROLL_S)
+
+    def measure(self, out: NDArray[np.float64]) -> float:
+        est = self.quad.estimate
+        p, v = est.position, est.velocity
+        out[0] = (p[0], v[0])
+        out[1] = (p[1], v[1])
+        out[2] = (p[2] - Z_ORIGIN_HEIGHT, v[2])
+        return float(est.rpy[2])
+
+    def truth(self) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+        s = self.quad.state
+        return s.position, s.velocity, s.quaternion
+
+    def cascade(self, u: list[float], yaw: float) -> tuple[float, float, float]:
+        sp = spatial_attitude_thrust(u[0], u[1], u[2], yaw=yaw, mass=self.mass, g=self.g)
+        return sp.roll, sp.pitch, sp.thrust
+
+    def advance(self, roll: float, pitch: float, thrust: float, dt: float) -> None:
+        self.quad.set_rpyt(roll, pitch, 0.0, self._pwm(thrust / 4.0))
+        self.quad.advance(dt)
+
+
+def _make_plant(cfg: SimConfig, rng: np.random.Generator) -> _PlanarAdapter | _SpatialAdapter:
     if cfg.model == "planar":
         return _PlanarAdapter(cfg, rng)
-    from groundstation.sim.spatial import SpatialAdapter  # the 3D Crazyflie plant
-
-    return SpatialAdapter(cfg, rng)
+    return _SpatialAdapter(cfg, rng)
 
 
 def simulate(
