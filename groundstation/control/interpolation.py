@@ -34,8 +34,7 @@ per solve only the equality rows' bounds and their ``c`` coefficients change.
 from __future__ import annotations
 
 import logging
-from dataclasses import dataclass
-from typing import Protocol
+from typing import NamedTuple, Protocol
 
 import numpy as np
 from numpy.typing import NDArray
@@ -49,8 +48,7 @@ _D_EPS = 1e-12  # |d_i| below this: the row does not bound c
 _FEAS_TOL = 1e-9  # slack allowed on rows that do not bound c
 
 
-@dataclass(frozen=True, slots=True)
-class InterpolationResult:
+class InterpolationResult(NamedTuple):
     """Solution of the interpolation LP (``feasible = False``: x ∉ x̄_A + A)."""
 
     feasible: bool
@@ -64,12 +62,17 @@ _INFEASIBLE_2D = InterpolationResult(False, float("nan"), np.full(2, np.nan), Tr
 
 class InterpolationSolver(Protocol):
     def solve(
-        self, x: NDArray[np.float64], xbar_a: NDArray[np.float64], xbar_b: NDArray[np.float64]
-    ) -> InterpolationResult: ...
+        self,
+        x: NDArray[np.float64],
+        xbar_a: NDArray[np.float64] | None,
+        xbar_b: NDArray[np.float64] | None,
+    ) -> InterpolationResult:
+        """x: (n,) state; xbar_a, xbar_b: (n,) shifts of A and B (None: unshifted)."""
+        ...
 
 
 class Exact2DInterpolation:
-    """Exact closed-form solver of the interpolation LP for 2-D polygons A ⊇ B (see module doc)."""
+    """Exact closed-form solver of the interpolation LP for 2-D polygons (see module doc)."""
 
     def __init__(self, outer: Polytope, inner: Polytope) -> None:
         if outer.dim != 2 or inner.dim != 2:
@@ -81,14 +84,31 @@ class Exact2DInterpolation:
         for n in Fb:  # union of normals; parallel normals are merged
             if not any(float(n @ m) > 1.0 - 1e-12 for m in normals):
                 normals.append(n)
-        N = np.array(normals)
-        self.N = np.ascontiguousarray(N)  # (M, 2) unit edge normals
-        self.h_a = np.max(N @ va.T, axis=1)  # (M,)
-        self.h_b = np.max(N @ vb.T, axis=1)  # (M,)
-        self.d0 = self.h_a - self.h_b  # (M,) d_i at x̄_A = x̄_B
+        N = np.ascontiguousarray(np.array(normals))
+        self.N = N  # (M, 2) unit edge normals of both sets
+        self.h_a = np.max(N @ va.T, axis=1)  # (M,) support of A
+        self.h_b = np.max(N @ vb.T, axis=1)  # (M,) support of B
+        self.d0 = self.h_a - self.h_b  # (M,) d_i when x̄_A = x̄_B
+        pos0 = self.d0 > _D_EPS
+        # Same shift on both sets: d is constant, so 1/d is precomputed (0 on rows not bounding c).
+        self._inv_d0 = np.where(pos0, 1.0 / np.where(pos0, self.d0, 1.0), 0.0)
+        self._flat0 = np.flatnonzero(~pos0)  # rows that only need s_i ≤ 0
+        self._ratio = np.empty(N.shape[0])
         self.tangent = np.column_stack([-N[:, 1], N[:, 0]])  # (M, 2)
         self.a_face = [self._face(va, n, h) for n, h in zip(N, self.h_a, strict=True)]
         self.b_face = [self._face(vb, n, h) for n, h in zip(N, self.h_b, strict=True)]
+        self._zero = np.zeros(2)
+        m = N.shape[0]
+        # s = N x - N x̄_B - h_B ;  d = d0 + N x̄_A - N x̄_B  (columns: x, x̄_B, x̄_A, 1)
+        M = np.zeros((2 * m, 7))
+        M[:m, 0:2] = N
+        M[:m, 2:4] = -N
+        M[:m, 6] = -self.h_b
+        M[m:, 2:4] = -N
+        M[m:, 4:6] = N
+        M[m:, 6] = self.d0
+        self._M = M
+        self._z = np.array([0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0])
 
     @staticmethod
     def _face(v: NDArray[np.float64], n: NDArray[np.float64], h: float) -> NDArray[np.float64]:
@@ -102,40 +122,65 @@ class Exact2DInterpolation:
         return np.vstack([v[on[np.argmin(along)]], v[on[np.argmax(along)]]])
 
     def solve(
-        self, x: NDArray[np.float64], xbar_a: NDArray[np.float64], xbar_b: NDArray[np.float64]
+        self,
+        x: NDArray[np.float64],
+        xbar_a: NDArray[np.float64] | None,
+        xbar_b: NDArray[np.float64] | None,
     ) -> InterpolationResult:
+        """c* and r for state x (2,); ``xbar_a is xbar_b`` takes the constant-d path."""
         N = self.N
-        s = N @ (x - xbar_b) - self.h_b
-        if xbar_a is xbar_b:
-            d = self.d0
+        if xbar_b is None:
+            xbar_b = self._zero
+        d = None
+        pos = None
+        if xbar_a is xbar_b or (xbar_a is None and xbar_b is self._zero):
+            s = N @ (x - xbar_b)
+            s -= self.h_b
+            ratio = s * self._inv_d0
+            i = int(ratio.argmax())
+            c = float(ratio[i])
+            if self._flat0.size and float(s[self._flat0].max()) > _FEAS_TOL:
+                return _INFEASIBLE_2D
         else:
-            d = self.d0 + N @ (xbar_a - xbar_b)
-        pos = d > _D_EPS
-        ratio = np.where(pos, s / np.where(pos, d, 1.0), -np.inf)
-        i = int(np.argmax(ratio))
-        c = float(ratio[i])
+            # [s; d] = M [x; x̄_B; x̄_A; 1] in one product.
+            z = self._z
+            z[0:2] = x
+            z[2:4] = xbar_b
+            z[4:6] = self._zero if xbar_a is None else xbar_a
+            sd = self._M @ z
+            m = N.shape[0]
+            s, d = sd[:m], sd[m:]
+            pos = d > _D_EPS
+            ratio = self._ratio
+            ratio.fill(-np.inf)
+            np.divide(s, d, out=ratio, where=pos)
+            i = int(ratio.argmax())
+            c = float(ratio[i])
+            if pos.all():
+                d = None  # every row bounds c from below: c* satisfies them all
         if c <= 0.0:
             c = 0.0
         elif c > 1.0 + _FEAS_TOL:
             return _INFEASIBLE_2D
         elif c > 1.0:
             c = 1.0
-        if np.max(s - c * d) > _FEAS_TOL:
+        if d is not None and float((s - c * d).max()) > _FEAS_TOL:
             return _INFEASIBLE_2D
         if c == 0.0:
             return InterpolationResult(True, 0.0, np.zeros(2), True)
         if c == 1.0:
             return InterpolationResult(True, 1.0, np.array(x, dtype=float), True)
+        xa = self._zero if xbar_a is None else xbar_a
         fa = self.a_face[i]
         if fa.shape[0] == 1:
-            return InterpolationResult(True, c, c * (fa[0] + xbar_a), True)
+            return InterpolationResult(True, c, c * (fa[0] + xa), True)
         fb = self.b_face[i]
         if fb.shape[0] == 1:
             return InterpolationResult(True, c, x - (1.0 - c) * (fb[0] + xbar_b), True)
         # Both faces are edges on the same line: r ranges over the overlap segment.
         t = self.tangent[i]
-        a0 = c * (fa[0] + xbar_a)
-        a1 = c * (fa[1] + xbar_a)
+        a0 = c * (fa[0] + xa)
+        a1 = c * (fa[1] + xa)
         b0 = x - (1.0 - c) * (fb[0] + xbar_b)
         b1 = x - (1.0 - c) * (fb[1] + xbar_b)
         ta0, ta1 = float(t @ a0), float(t @ a1)
@@ -198,10 +243,17 @@ class HighsInterpolation:
         self._c_coef = np.zeros(n)
 
     def solve(
-        self, x: NDArray[np.float64], xbar_a: NDArray[np.float64], xbar_b: NDArray[np.float64]
+        self,
+        x: NDArray[np.float64],
+        xbar_a: NDArray[np.float64] | None,
+        xbar_b: NDArray[np.float64] | None,
     ) -> InterpolationResult:
         h = self._highs
         n = self._n
+        if xbar_a is None:
+            xbar_a = np.zeros(n)
+        if xbar_b is None:
+            xbar_b = np.zeros(n)
         coef = xbar_a - xbar_b
         for k in range(n):
             if coef[k] != self._c_coef[k]:
