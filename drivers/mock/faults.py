@@ -1,0 +1,127 @@
+"""``mock://N?…`` URIs: the simulated Crazyflie's number and its injected faults (DESIGN.md §7).
+
+``mock://N?loss=P&latency_ms=L&silent=1&dropout_after_s=T&dropout_s=D&vbat=V&lockstep=1&seed=S``
+
+- ``loss``: probability in [0, 1) that a streaming packet is lost (setpoints
+  up, log data down). Request/response traffic (TOC, parameters, supervisor)
+  is reliable, as on a Crazyradio whose link layer retries.
+- ``latency_ms``: one-way delay of every packet, each direction.
+- ``silent=1``: the device never answers (a connection attempt cannot finish).
+- ``dropout_after_s``, ``dropout_s``: from this simulated time on, for this
+  long, the pose stops arriving (stateEstimate log blocks are not sent and
+  ``lighthouse.status`` drops to 0).
+- ``vbat``: battery voltage at boot [V].
+- ``lockstep=1``: simulated time advances only through the ground station's
+  clock (:class:`drivers.mock.clock.LockstepClock`).
+- ``seed``: seed of the pose noise and packet loss.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass
+from urllib.parse import parse_qsl, urlsplit
+
+from groundstation.errors import UserInputError
+
+logger = logging.getLogger(__name__)
+
+SCHEME = "mock"
+
+
+@dataclass(frozen=True)
+class Faults:
+    """Fault injection of one simulated Crazyflie (see module docstring)."""
+
+    loss: float = 0.0  # [probability]
+    latency_ms: float = 0.0  # [ms] one way
+    silent: bool = False
+    dropout_after_s: float = math.inf  # [s, simulated time since boot]
+    dropout_s: float = 0.0  # [s]
+    vbat: float = 4.1  # [V] at boot
+    lockstep: bool = False
+    seed: int = 0
+
+    def in_dropout(self, t: float) -> bool:
+        """Whether the pose is missing at simulated time ``t`` [s]."""
+        return self.dropout_after_s <= t < self.dropout_after_s + self.dropout_s
+
+
+@dataclass(frozen=True)
+class MockUri:
+    """A parsed ``mock://N?…`` URI."""
+
+    number: int
+    faults: Faults
+
+
+_BOOLS = {"1": True, "true": True, "yes": True, "0": False, "false": False, "no": False}
+
+
+def _bad(name: str, value: str, fix: str) -> UserInputError:
+    return UserInputError(f"mock URI parameter '{name}={value}' is invalid: {fix}")
+
+
+def _float(name: str, value: str, lo: float, hi: float, fix: str) -> float:
+    try:
+        x = float(value)
+    except ValueError:
+        raise _bad(name, value, fix) from None
+    if not (lo <= x <= hi) or math.isnan(x):
+        raise _bad(name, value, fix)
+    return x
+
+
+def is_mock_uri(uri: str) -> bool:
+    return uri.startswith(SCHEME + "://")
+
+
+def parse_mock_uri(uri: str) -> MockUri:
+    """Parse ``mock://N?…``; a bad value raises :class:`UserInputError` naming it and the fix."""
+    if not is_mock_uri(uri):
+        raise UserInputError(
+            f"'{uri}' is not a mock:// URI; use e.g. mock://0 or mock://0?lockstep=1"
+        )
+    parts = urlsplit(uri)
+    host = parts.netloc or "0"
+    try:
+        number = int(host)
+        if number < 0:
+            raise ValueError
+    except ValueError:
+        raise UserInputError(
+            f"mock URI '{uri}': the device number '{host}' must be a non-negative integer, "
+            "e.g. mock://0"
+        ) from None
+    kw: dict[str, object] = {}
+    for name, value in parse_qsl(parts.query, keep_blank_values=True):
+        if name == "loss":
+            kw[name] = _float(
+                name, value, 0.0, 0.999, "give a probability in [0, 1), e.g. loss=0.05"
+            )
+        elif name == "latency_ms":
+            kw[name] = _float(name, value, 0.0, 10_000.0, "give milliseconds in [0, 10000]")
+        elif name in ("silent", "lockstep"):
+            if value.lower() not in _BOOLS:
+                raise _bad(name, value, f"use {name}=1 or {name}=0")
+            kw[name] = _BOOLS[value.lower()]
+        elif name == "dropout_after_s":
+            kw[name] = _float(name, value, 0.0, 1e9, "give seconds >= 0 of simulated time")
+        elif name == "dropout_s":
+            kw[name] = _float(name, value, 0.0, 1e9, "give a duration in seconds >= 0")
+        elif name == "vbat":
+            kw[name] = _float(name, value, 2.5, 4.3, "give a battery voltage in [2.5, 4.3] V")
+        elif name == "seed":
+            try:
+                kw[name] = int(value)
+            except ValueError:
+                raise _bad(name, value, "give an integer seed") from None
+        else:
+            raise UserInputError(
+                f"mock URI parameter '{name}' is unknown; known: loss, latency_ms, silent, "
+                "dropout_after_s, dropout_s, vbat, lockstep, seed"
+            )
+    if "dropout_s" in kw and "dropout_after_s" not in kw:
+        kw["dropout_after_s"] = 0.0
+    return MockUri(number=number, faults=Faults(**kw))  # type: ignore[arg-type]

@@ -1,0 +1,344 @@
+"""Firmware-like on-board control of the simulated Crazyflie (pure numerics).
+
+A re-implementation, from the published structure and default gains of the
+Crazyflie firmware's PID controller (``controller_pid.c``,
+``attitude_pid_controller.c``, ``position_controller_pid.c``,
+``power_distribution_quadrotor.c``, defaults in ``platform_defaults_cf2.h``),
+of what runs on board:
+
+- attitude PID (500 Hz): angle error [deg] -> body-rate setpoint [deg/s],
+  ``Kp = 6, Ki = 3, Kd = 0, i-limit 20`` (roll, pitch), yaw
+  ``Kp = 6, Ki = 1, Kd = 0.35, i-limit 360``;
+- rate PID (500 Hz): rate error [deg/s] -> actuator command [int16 PWM units],
+  ``Kp = 250, Ki = 500, Kd = 2.5, i-limit 33.3`` (roll, pitch), yaw
+  ``Kp = 120, Ki = 16.7, Kd = 0, i-limit 166.7``;
+- position PID (100 Hz): ``x, y: Kp = 2`` -> velocity setpoint (limit 1.1 m/s);
+  ``z: Kp = 2, Ki = 0.5``; velocity PID ``vx, vy: Kp = 25, Ki = 1`` -> angle
+  [deg] limited to ±22°; ``vz: Kp = 25, Ki = 15`` -> thrust
+  ``1000 · out + 36000`` PWM, at least 20000;
+- legacy power distribution (X layout, M1 front right, counting clockwise
+  seen from above): ``m1 = T - r/2 + p/2 + y``, ``m2 = T - r/2 - p/2 - y``,
+  ``m3 = T + r/2 - p/2 + y``, ``m4 = T + r/2 + p/2 - y`` with the firmware's
+  legacy signs (pitch positive nose up, yaw command negated), capped so the
+  largest motor is at most 65535 and clipped at 0.
+
+All angles here are right-handed (records.py); the legacy pitch sign of the
+firmware appears only inside :func:`power_distribution`. The PID loops work in
+degrees, as the firmware does, so that its gains are used unchanged.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass
+from enum import Enum
+
+logger = logging.getLogger(__name__)
+
+ATTITUDE_RATE_HZ = 500
+POSITION_RATE_HZ = 100
+PWM_MAX = 65535
+INT16_MAX = 32767
+THRUST_SCALE = 1000.0  # position_controller_pid.c: thrust = out · 1000 + base
+THRUST_BASE = 36000.0  # PID_VEL_THRUST_BASE
+THRUST_MIN = 20000.0  # PID_VEL_THRUST_MIN
+RP_LIMIT_DEG = 20.0 * 1.1  # PID_VEL_ROLL_MAX · rpLimitOverhead
+VEL_MAX = 1.0 * 1.1  # PID_POS_VEL_*_MAX · velMaxOverhead
+RATE_LPF_CUTOFF_HZ = 30.0  # D-term low-pass of the attitude-rate PIDs
+
+
+class SetpointKind(str, Enum):
+    """Which commander packet produced the active setpoint."""
+
+    NONE = "none"
+    """Nothing received yet (or after stop): motors off."""
+    RPYT = "rpyt"
+    """Absolute roll/pitch angles, yaw rate, base thrust (3:0)."""
+    ZDISTANCE = "zdistance"
+    """Absolute roll/pitch angles, yaw rate, absolute height held on board (7:0 type 9)."""
+    POSITION = "position"
+    """Absolute x, y, z and yaw (7:0 type 7)."""
+    HOVER = "hover"
+    """Body-frame vx, vy, yaw rate and absolute height (7:0 type 10)."""
+    VELOCITY = "velocity"
+    """World-frame vx, vy, vz and yaw rate (7:0 type 8)."""
+    STOP = "stop"
+    """Motors off (7:0 type 0)."""
+
+
+@dataclass(frozen=True)
+class Setpoint:
+    """One commander setpoint in SI units, right-handed angles."""
+
+    kind: SetpointKind
+    roll: float = 0.0  # φ̄ [rad]
+    pitch: float = 0.0  # θ̄ [rad]
+    yaw: float = 0.0  # ψ̄ [rad] (POSITION)
+    yaw_rate: float = 0.0  # ψ̇̄ [rad/s]
+    thrust_pwm: float = 0.0  # base thrust [PWM 0..65535] (RPYT)
+    x: float = 0.0  # [m, world] (POSITION)
+    y: float = 0.0  # [m, world] (POSITION)
+    z: float = 0.0  # [m, world] height (ZDISTANCE, POSITION, HOVER)
+    vx: float = 0.0  # [m/s] (HOVER: body frame; VELOCITY: world)
+    vy: float = 0.0  # [m/s]
+    vz: float = 0.0  # [m/s] (VELOCITY)
+
+
+STOP = Setpoint(kind=SetpointKind.STOP)
+
+
+@dataclass(frozen=True)
+class PidGains:
+    """Gains of one firmware PID (``pid.c``): u = kp e + ki ∫e + kd ė, |∫e| ≤ i_limit."""
+
+    kp: float
+    ki: float
+    kd: float
+    i_limit: float = 0.0  # 0 = no limit [error unit · s]
+    output_limit: float = 0.0  # 0 = no limit [output unit]
+
+
+@dataclass(frozen=True)
+class FirmwareGains:
+    """The firmware defaults of ``platform_defaults_cf2.h`` (degrees, PWM units)."""
+
+    roll_rate: PidGains = PidGains(250.0, 500.0, 2.5, 33.3)
+    pitch_rate: PidGains = PidGains(250.0, 500.0, 2.5, 33.3)
+    yaw_rate: PidGains = PidGains(120.0, 16.7, 0.0, 166.7)
+    roll: PidGains = PidGains(6.0, 3.0, 0.0, 20.0)
+    pitch: PidGains = PidGains(6.0, 3.0, 0.0, 20.0)
+    yaw: PidGains = PidGains(6.0, 1.0, 0.35, 360.0)
+    pos_x: PidGains = PidGains(2.0, 0.0, 0.0, 5000.0, VEL_MAX)
+    pos_y: PidGains = PidGains(2.0, 0.0, 0.0, 5000.0, VEL_MAX)
+    pos_z: PidGains = PidGains(2.0, 0.5, 0.0, 5000.0, VEL_MAX)
+    vel_x: PidGains = PidGains(25.0, 1.0, 0.0, 5000.0, RP_LIMIT_DEG)
+    vel_y: PidGains = PidGains(25.0, 1.0, 0.0, 5000.0, RP_LIMIT_DEG)
+    vel_z: PidGains = PidGains(25.0, 15.0, 0.0, 5000.0, INT16_MAX / THRUST_SCALE)
+    thrust_base: float = THRUST_BASE  # [PWM]
+    thrust_min: float = THRUST_MIN  # [PWM]
+
+
+class Pid:
+    """Discrete PID as in the firmware's ``pid.c`` (mutable controller state).
+
+    e_k = r_k - y_k;  I_k = clip(I_{k-1} + e_k dt, ±i_limit);
+    D_k = lpf((e_k - e_{k-1}) / dt);  u_k = clip(kp e_k + ki I_k + kd D_k, ±output_limit).
+    """
+
+    __slots__ = ("gains", "dt", "integ", "prev_error", "deriv", "_alpha")
+
+    def __init__(self, gains: PidGains, dt: float, lpf_cutoff_hz: float = 0.0) -> None:
+        self.gains = gains
+        self.dt = dt
+        self.integ = 0.0
+        self.prev_error = 0.0
+        self.deriv = 0.0
+        if lpf_cutoff_hz > 0.0:
+            rc = 1.0 / (2.0 * math.pi * lpf_cutoff_hz)
+            self._alpha = dt / (rc + dt)
+        else:
+            self._alpha = 1.0
+
+    def reset(self) -> None:
+        self.integ = 0.0
+        self.prev_error = 0.0
+        self.deriv = 0.0
+
+    def update(self, error: float) -> float:
+        g = self.gains
+        self.integ += error * self.dt
+        if g.i_limit > 0.0:
+            if self.integ > g.i_limit:
+                self.integ = g.i_limit
+            elif self.integ < -g.i_limit:
+                self.integ = -g.i_limit
+        raw_d = (error - self.prev_error) / self.dt
+        self.deriv += self._alpha * (raw_d - self.deriv)
+        self.prev_error = error
+        out = g.kp * error + g.ki * self.integ + g.kd * self.deriv
+        if g.output_limit > 0.0:
+            if out > g.output_limit:
+                out = g.output_limit
+            elif out < -g.output_limit:
+                out = -g.output_limit
+        return out
+
+
+def _wrap_deg(a: float) -> float:
+    while a > 180.0:
+        a -= 360.0
+    while a < -180.0:
+        a += 360.0
+    return a
+
+
+def _sat_int16(v: float) -> float:
+    if v > INT16_MAX:
+        return float(INT16_MAX)
+    if v < -INT16_MAX:
+        return float(-INT16_MAX)
+    return v
+
+
+def power_distribution(
+    thrust: float, roll_cmd: float, pitch_cmd_rh: float, yaw_cmd_rh: float
+) -> tuple[float, float, float, float]:
+    """Legacy quadrotor mixing to motor PWMs (M1..M4), capped to [0, 65535].
+
+    ``roll_cmd``, ``pitch_cmd_rh``, ``yaw_cmd_rh`` are the rate-PID outputs in
+    right-handed sense; the firmware's legacy pitch (nose up positive) is
+    ``-pitch_cmd_rh`` and its yaw command is negated before mixing.
+    """
+    r = roll_cmd / 2.0
+    p = -pitch_cmd_rh / 2.0
+    y = -yaw_cmd_rh
+    m = [thrust - r + p + y, thrust - r - p - y, thrust + r - p + y, thrust + r + p - y]
+    top = max(m)
+    if top > PWM_MAX:  # powerDistributionCap: keep the differences, lower all
+        excess = top - PWM_MAX
+        m = [v - excess for v in m]
+    return tuple(0.0 if v < 0.0 else v for v in m)  # type: ignore[return-value]
+
+
+class OnboardController:
+    """The firmware's PID cascade: position (100 Hz) -> attitude -> rate (500 Hz) -> mixer.
+
+    Call :meth:`attitude_step` at 500 Hz and :meth:`position_step` at 100 Hz with
+    the *estimated* state, as the firmware does.
+    """
+
+    def __init__(self, gains: FirmwareGains | None = None) -> None:
+        self.gains = gains or FirmwareGains()
+        g = self.gains
+        dt_a = 1.0 / ATTITUDE_RATE_HZ
+        dt_p = 1.0 / POSITION_RATE_HZ
+        self.pid_roll = Pid(g.roll, dt_a)
+        self.pid_pitch = Pid(g.pitch, dt_a)
+        self.pid_yaw = Pid(g.yaw, dt_a)
+        self.pid_roll_rate = Pid(g.roll_rate, dt_a, RATE_LPF_CUTOFF_HZ)
+        self.pid_pitch_rate = Pid(g.pitch_rate, dt_a, RATE_LPF_CUTOFF_HZ)
+        self.pid_yaw_rate = Pid(g.yaw_rate, dt_a, RATE_LPF_CUTOFF_HZ)
+        self.pid_x = Pid(g.pos_x, dt_p)
+        self.pid_y = Pid(g.pos_y, dt_p)
+        self.pid_z = Pid(g.pos_z, dt_p)
+        self.pid_vx = Pid(g.vel_x, dt_p)
+        self.pid_vy = Pid(g.vel_y, dt_p)
+        self.pid_vz = Pid(g.vel_z, dt_p)
+        self.setpoint: Setpoint = Setpoint(kind=SetpointKind.NONE)
+        self.desired_roll_deg = 0.0
+        self.desired_pitch_deg = 0.0
+        self.desired_yaw_deg = 0.0
+        self.actuator_thrust = 0.0  # [PWM]
+        self.motor_pwm: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
+
+    # -- setpoints ---------------------------------------------------------
+    def set_setpoint(self, sp: Setpoint, yaw_deg_now: float) -> None:
+        """Install a new setpoint; a change of mode resets all PIDs (controllerPid)."""
+        if sp.kind != self.setpoint.kind:
+            self._reset_all(yaw_deg_now)
+        self.setpoint = sp
+
+    def _reset_all(self, yaw_deg_now: float) -> None:
+        for pid in (
+            self.pid_roll,
+            self.pid_pitch,
+            self.pid_yaw,
+            self.pid_roll_rate,
+            self.pid_pitch_rate,
+            self.pid_yaw_rate,
+            self.pid_x,
+            self.pid_y,
+            self.pid_z,
+            self.pid_vx,
+            self.pid_vy,
+            self.pid_vz,
+        ):
+            pid.reset()
+        self.desired_yaw_deg = yaw_deg_now
+
+    # -- 100 Hz ------------------------------------------------------------
+    def position_step(
+        self,
+        position: tuple[float, float, float],
+        velocity: tuple[float, float, float],
+        yaw_rad: float,
+    ) -> None:
+        """Position/velocity PIDs for the modes that hold z or x/y on board."""
+        sp = self.setpoint
+        kind = sp.kind
+        if kind in (SetpointKind.NONE, SetpointKind.STOP, SetpointKind.RPYT):
+            return
+        cy, sy = math.cos(yaw_rad), math.sin(yaw_rad)
+        px, py, pz = position
+        vx, vy, vz = velocity
+        # Velocity setpoint in the body-yaw frame.
+        if kind is SetpointKind.POSITION:
+            ex = (sp.x - px) * cy + (sp.y - py) * sy
+            ey = -(sp.x - px) * sy + (sp.y - py) * cy
+            vsx = self.pid_x.update(ex)
+            vsy = self.pid_y.update(ey)
+        elif kind is SetpointKind.HOVER:
+            vsx, vsy = sp.vx, sp.vy
+        elif kind is SetpointKind.VELOCITY:
+            vsx = sp.vx * cy + sp.vy * sy
+            vsy = -sp.vx * sy + sp.vy * cy
+        else:
+            vsx = vsy = 0.0
+        if kind is SetpointKind.VELOCITY:
+            vsz = sp.vz
+        else:
+            vsz = self.pid_z.update(sp.z - pz)
+        if kind is not SetpointKind.ZDISTANCE:
+            bvx = vx * cy + vy * sy
+            bvy = -vx * sy + vy * cy
+            # firmware: legacy pitch = -PID(vx) (i.e. right-handed pitch = +PID), roll = -PID(vy)
+            pitch = self.pid_vx.update(vsx - bvx)
+            roll = -self.pid_vy.update(vsy - bvy)
+            self.desired_pitch_deg = max(-RP_LIMIT_DEG / 1.1, min(RP_LIMIT_DEG / 1.1, pitch))
+            self.desired_roll_deg = max(-RP_LIMIT_DEG / 1.1, min(RP_LIMIT_DEG / 1.1, roll))
+        thrust = self.pid_vz.update(vsz - vz) * THRUST_SCALE + self.gains.thrust_base
+        if thrust < self.gains.thrust_min:
+            thrust = self.gains.thrust_min
+        self.actuator_thrust = min(float(PWM_MAX), thrust)
+
+    # -- 500 Hz ------------------------------------------------------------
+    def attitude_step(
+        self,
+        attitude_rad: tuple[float, float, float],
+        gyro_rad_s: tuple[float, float, float],
+        yaw_override_deg: float | None = None,
+    ) -> tuple[float, float, float, float]:
+        """Attitude and rate PIDs and the mixer; returns the motor PWMs (M1..M4)."""
+        sp = self.setpoint
+        kind = sp.kind
+        deg = 180.0 / math.pi
+        roll, pitch, yaw = (a * deg for a in attitude_rad)
+        if kind in (SetpointKind.NONE, SetpointKind.STOP):
+            self._reset_all(yaw)
+            self.actuator_thrust = 0.0
+            self.motor_pwm = (0.0, 0.0, 0.0, 0.0)
+            return self.motor_pwm
+        dt = 1.0 / ATTITUDE_RATE_HZ
+        if kind is SetpointKind.POSITION:
+            self.desired_yaw_deg = sp.yaw * deg
+        else:
+            self.desired_yaw_deg = _wrap_deg(self.desired_yaw_deg + sp.yaw_rate * deg * dt)
+        if kind in (SetpointKind.RPYT, SetpointKind.ZDISTANCE):
+            self.desired_roll_deg = sp.roll * deg
+            self.desired_pitch_deg = sp.pitch * deg
+        if kind is SetpointKind.RPYT:
+            self.actuator_thrust = sp.thrust_pwm
+        if self.actuator_thrust <= 0.0:
+            self._reset_all(yaw)
+            self.motor_pwm = (0.0, 0.0, 0.0, 0.0)
+            return self.motor_pwm
+        rate_roll_des = self.pid_roll.update(self.desired_roll_deg - roll)
+        rate_pitch_des = self.pid_pitch.update(self.desired_pitch_deg - pitch)
+        rate_yaw_des = self.pid_yaw.update(_wrap_deg(self.desired_yaw_deg - yaw))
+        gx, gy, gz = (w * deg for w in gyro_rad_s)
+        u_roll = _sat_int16(self.pid_roll_rate.update(rate_roll_des - gx))
+        u_pitch = _sat_int16(self.pid_pitch_rate.update(rate_pitch_des - gy))
+        u_yaw = _sat_int16(self.pid_yaw_rate.update(rate_yaw_des - gz))
+        self.motor_pwm = power_distribution(self.actuator_thrust, u_roll, u_pitch, u_yaw)
+        return self.motor_pwm

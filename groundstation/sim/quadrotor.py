@@ -1,0 +1,376 @@
+"""3D Crazyflie plant (DESIGN.md §4): rigid body, X motors, firmware-like on-board PIDs.
+
+Rigid body (world frame right-handed, z up; body frame x forward, y left):
+
+    m p̈ = R (0, 0, Σ f_i) - m g e_z - k_d ⊙ ṗ
+    J ω̇ = τ - ω × J ω,        q̇ = ½ q ⊗ (ω, 0)
+
+Motors (X layout, M1 front right, M2 back right, M3 back left, M4 front left;
+M1, M3 counter-clockwise), each at ``(±d, ±d)`` with ``d = arm/√2``:
+
+    τ_x = d (-f1 - f2 + f3 + f4),  τ_y = d (-f1 + f2 + f3 - f4),
+    τ_z = k_τ (-f1 + f2 - f3 + f4)
+
+Per-motor thrust from PWM (Förster 2015), with a first-order motor lag:
+
+    f(pwm) = 2.130295e-11 pwm² + 1.032633e-6 pwm + 5.484560e-4  [N]   (0 if pwm = 0)
+    ḟ_i = (f(pwm_i) - f_i) / τ_m
+
+Floor: the body cannot go below z = 0; it sits level on the floor while the
+thrust cannot lift it, and hitting the floor faster than ``crash_speed`` from
+the air sets ``crashed`` (motors then stay off).
+
+Integration: semi-implicit Euler at 1 kHz (the on-board attitude loops run
+every second physics step, 500 Hz; the position loops every tenth, 100 Hz).
+The on-board loops see a Lighthouse-like estimate: true state plus mm-level
+white jitter and a cm-level slowly varying bias (first-order Gauss–Markov),
+seeded. Scalars are plain floats for speed: one physics step is a few µs.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import random
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from groundstation.sim.onboard import (
+    ATTITUDE_RATE_HZ,
+    POSITION_RATE_HZ,
+    FirmwareGains,
+    OnboardController,
+    Setpoint,
+    SetpointKind,
+)
+
+logger = logging.getLogger(__name__)
+
+PHYSICS_HZ = 1000
+_ATT_EVERY = PHYSICS_HZ // ATTITUDE_RATE_HZ  # 2
+_POS_EVERY = PHYSICS_HZ // POSITION_RATE_HZ  # 10
+
+
+@dataclass(frozen=True)
+class QuadrotorParams:
+    """Physical constants of the Crazyflie 2.1 with a Lighthouse deck (SI)."""
+
+    mass: float = 0.027 + 0.005  # [kg] body + Lighthouse deck
+    inertia: tuple[float, float, float] = (2.3951e-5, 2.3951e-5, 3.2347e-5)  # [kg·m²]
+    arm: float = 0.0397  # [m] centre to motor
+    thrust_coeffs: tuple[float, float, float] = (2.130295e-11, 1.032633e-6, 5.484560e-4)
+    """f = a pwm² + b pwm + c [N] per motor (Förster 2015)."""
+    torque_per_thrust: float = 0.005964552  # k_τ [N·m/N] (firmware THRUST2TORQUE)
+    motor_tau: float = 0.02  # [s] first-order motor lag (ours)
+    drag: tuple[float, float, float] = (0.01, 0.01, 0.02)  # k_d [N·s/m] linear drag (ours)
+    gravity: float = 9.81  # [m/s²]
+    crash_speed: float = 1.0  # [m/s] floor impact speed that counts as a crash (ours)
+    jitter_std: float = 0.001  # [m] Lighthouse white position jitter
+    bias_std: float = 0.01  # [m] stationary std of the slowly varying bias
+    bias_tau: float = 5.0  # [s] correlation time of the bias
+    velocity_jitter_std: float = 0.005  # [m/s] estimated velocity noise
+
+    def motor_thrust(self, pwm: float) -> float:
+        """Steady-state thrust of one motor [N] at ``pwm`` (0 when stopped)."""
+        if pwm <= 0.0:
+            return 0.0
+        a, b, c = self.thrust_coeffs
+        return a * pwm * pwm + b * pwm + c
+
+    def hover_pwm(self) -> float:
+        """PWM at which four motors carry the weight: solves 4 f(pwm) = m g."""
+        a, b, c = self.thrust_coeffs
+        f = self.mass * self.gravity / 4.0
+        return (-b + math.sqrt(b * b - 4.0 * a * (c - f))) / (2.0 * a)
+
+
+@dataclass(frozen=True)
+class QuadrotorState:
+    """True state of the plant at time ``t``."""
+
+    t: float  # [s] since boot
+    position: NDArray[np.float64]  # (3,) [m, world]
+    velocity: NDArray[np.float64]  # (3,) [m/s, world]
+    quaternion: NDArray[np.float64]  # (4,) x, y, z, w body → world
+    angular_velocity: NDArray[np.float64]  # (3,) [rad/s, body]
+    rpy: NDArray[np.float64]  # (3,) roll, pitch, yaw [rad], right-handed ZYX
+    motor_pwm: NDArray[np.float64]  # (4,) commanded PWM M1..M4
+    motor_thrust: NDArray[np.float64]  # (4,) actual thrust [N] M1..M4
+    on_ground: bool
+    crashed: bool
+
+
+@dataclass(frozen=True)
+class PoseEstimate:
+    """What the on-board estimator reports (Lighthouse-like noise)."""
+
+    t: float  # [s]
+    position: NDArray[np.float64]  # (3,) [m, world]
+    velocity: NDArray[np.float64]  # (3,) [m/s, world]
+    quaternion: NDArray[np.float64]  # (4,) x, y, z, w
+    rpy: NDArray[np.float64]  # (3,) [rad], right-handed
+
+
+def quaternion_to_rpy(qx: float, qy: float, qz: float, qw: float) -> tuple[float, float, float]:
+    """Right-handed ZYX Euler angles (roll, pitch, yaw) [rad] of a unit quaternion."""
+    roll = math.atan2(2.0 * (qw * qx + qy * qz), 1.0 - 2.0 * (qx * qx + qy * qy))
+    s = 2.0 * (qw * qy - qz * qx)
+    pitch = math.asin(max(-1.0, min(1.0, s)))
+    yaw = math.atan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
+    return roll, pitch, yaw
+
+
+def rpy_to_quaternion(roll: float, pitch: float, yaw: float) -> tuple[float, float, float, float]:
+    """Unit quaternion (x, y, z, w) of right-handed ZYX Euler angles [rad]."""
+    cr, sr = math.cos(roll / 2), math.sin(roll / 2)
+    cp, sp = math.cos(pitch / 2), math.sin(pitch / 2)
+    cy, sy = math.cos(yaw / 2), math.sin(yaw / 2)
+    return (
+        sr * cp * cy - cr * sp * sy,
+        cr * sp * cy + sr * cp * sy,
+        cr * cp * sy - sr * sp * cy,
+        cr * cp * cy + sr * sp * sy,
+    )
+
+
+class Quadrotor:
+    """The simulated Crazyflie's body and on-board controllers.
+
+    ``Quadrotor(params, seed)``; command it with :meth:`set_rpyt`,
+    :meth:`set_zdistance`, :meth:`set_position`, :meth:`set_hover` or
+    :meth:`stop`; :meth:`advance` steps physics at 1 kHz and the on-board loops
+    at 500/100 Hz; read :attr:`state` (truth) and :attr:`estimate`.
+    """
+
+    def __init__(
+        self,
+        params: QuadrotorParams | None = None,
+        seed: int = 0,
+        *,
+        position: tuple[float, float, float] = (0.0, 0.0, 0.0),
+        yaw: float = 0.0,
+        gains: FirmwareGains | None = None,
+        noise: bool = True,
+    ) -> None:
+        self.params = params or QuadrotorParams()
+        self.controller = OnboardController(gains)
+        self._rng = random.Random(seed)
+        self._noise = noise
+        self._step = 0
+        self.t = 0.0
+        self._p = list(map(float, position))
+        self._v = [0.0, 0.0, 0.0]
+        self._q = list(rpy_to_quaternion(0.0, 0.0, yaw))
+        self._w = [0.0, 0.0, 0.0]
+        self._f = [0.0, 0.0, 0.0, 0.0]
+        self._pwm = (0.0, 0.0, 0.0, 0.0)
+        self.on_ground = self._p[2] <= 0.0
+        self.crashed = False
+        self.motors_enabled = True
+        self._bias = [0.0, 0.0, 0.0]
+        self._bias_rate = [0.0, 0.0, 0.0]
+        self._est_p = list(self._p)
+        self._est_v = [0.0, 0.0, 0.0]
+        self._update_estimate(0.0)
+
+    # -- commands (SI, right-handed) ----------------------------------------
+    def set_setpoint(self, setpoint: Setpoint) -> None:
+        """Install any on-board setpoint (see :class:`Setpoint`)."""
+        self.controller.set_setpoint(setpoint, math.degrees(self._yaw()))
+
+    def set_rpyt(
+        self, roll_rad: float, pitch_rad: float, yawrate_rad_s: float, thrust_pwm: float
+    ) -> None:
+        """Absolute roll/pitch [rad], yaw rate [rad/s], base thrust [PWM 0..65535]."""
+        self.set_setpoint(
+            Setpoint(
+                SetpointKind.RPYT,
+                roll=roll_rad,
+                pitch=pitch_rad,
+                yaw_rate=yawrate_rad_s,
+                thrust_pwm=max(0.0, min(65535.0, thrust_pwm)),
+            )
+        )
+
+    def set_zdistance(
+        self, roll_rad: float, pitch_rad: float, yawrate_rad_s: float, z: float
+    ) -> None:
+        """Absolute roll/pitch [rad], yaw rate [rad/s], height [m] held on board."""
+        self.set_setpoint(
+            Setpoint(
+                SetpointKind.ZDISTANCE, roll=roll_rad, pitch=pitch_rad, yaw_rate=yawrate_rad_s, z=z
+            )
+        )
+
+    def set_position(self, x: float, y: float, z: float, yaw_rad: float) -> None:
+        """Absolute position [m, world] and yaw [rad] held on board."""
+        self.set_setpoint(Setpoint(SetpointKind.POSITION, x=x, y=y, z=z, yaw=yaw_rad))
+
+    def set_hover(self, vx: float, vy: float, yawrate_rad_s: float, z: float) -> None:
+        """Body-frame velocity [m/s], yaw rate [rad/s], absolute height [m]."""
+        self.set_setpoint(Setpoint(SetpointKind.HOVER, vx=vx, vy=vy, yaw_rate=yawrate_rad_s, z=z))
+
+    def stop(self) -> None:
+        """Motors off."""
+        self.set_setpoint(Setpoint(SetpointKind.STOP))
+
+    # -- read-out -----------------------------------------------------------
+    @property
+    def setpoint(self) -> Setpoint:
+        return self.controller.setpoint
+
+    @property
+    def state(self) -> QuadrotorState:
+        qx, qy, qz, qw = self._q
+        return QuadrotorState(
+            t=self.t,
+            position=np.array(self._p),
+            velocity=np.array(self._v),
+            quaternion=np.array(self._q),
+            angular_velocity=np.array(self._w),
+            rpy=np.array(quaternion_to_rpy(qx, qy, qz, qw)),
+            motor_pwm=np.array(self._pwm),
+            motor_thrust=np.array(self._f),
+            on_ground=self.on_ground,
+            crashed=self.crashed,
+        )
+
+    @property
+    def estimate(self) -> PoseEstimate:
+        qx, qy, qz, qw = self._q
+        return PoseEstimate(
+            t=self.t,
+            position=np.array(self._est_p),
+            velocity=np.array(self._est_v),
+            quaternion=np.array(self._q),
+            rpy=np.array(quaternion_to_rpy(qx, qy, qz, qw)),
+        )
+
+    @property
+    def total_pwm(self) -> float:
+        """Sum of the four commanded PWMs (for the battery model)."""
+        return sum(self._pwm)
+
+    def _yaw(self) -> float:
+        qx, qy, qz, qw = self._q
+        return math.atan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
+
+    # -- time ---------------------------------------------------------------
+    def advance(self, dt: float) -> None:
+        """Advance by ``dt`` seconds (rounded to whole 1 ms physics steps)."""
+        n = int(round(dt * PHYSICS_HZ))
+        for _ in range(n):
+            self._physics_step()
+
+    def _update_estimate(self, h: float) -> None:
+        """Lighthouse-like estimate: truth + white jitter + Gauss–Markov bias."""
+        p = self.params
+        if self._noise and h > 0.0:
+            a = math.exp(-h / p.bias_tau)
+            s = p.bias_std * math.sqrt(1.0 - a * a)
+            for i in range(3):
+                old = self._bias[i]
+                self._bias[i] = a * old + s * self._rng.gauss(0.0, 1.0)
+                self._bias_rate[i] = (self._bias[i] - old) / h
+        for i in range(3):
+            jitter = self._rng.gauss(0.0, p.jitter_std) if self._noise else 0.0
+            vj = self._rng.gauss(0.0, p.velocity_jitter_std) if self._noise else 0.0
+            self._est_p[i] = self._p[i] + self._bias[i] + jitter
+            self._est_v[i] = self._v[i] + vj
+
+    def _physics_step(self) -> None:
+        prm = self.params
+        h = 1.0 / PHYSICS_HZ
+        k = self._step
+        qx, qy, qz, qw = self._q
+        if k % _POS_EVERY == 0:
+            self._update_estimate(1.0 / POSITION_RATE_HZ)
+            yaw = math.atan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
+            self.controller.position_step(tuple(self._est_p), tuple(self._est_v), yaw)
+        if k % _ATT_EVERY == 0:
+            rpy = quaternion_to_rpy(qx, qy, qz, qw)
+            pwm = self.controller.attitude_step(rpy, (self._w[0], self._w[1], self._w[2]))
+            if not self.motors_enabled or self.crashed:
+                pwm = (0.0, 0.0, 0.0, 0.0)
+            self._pwm = pwm
+        self._step += 1
+        self.t = self._step * h
+
+        # motors: first-order lag towards the thrust curve
+        f = self._f
+        alpha = h / prm.motor_tau
+        for i in range(4):
+            target = prm.motor_thrust(self._pwm[i])
+            f[i] += (target - f[i]) * alpha
+        f1, f2, f3, f4 = f
+        total = f1 + f2 + f3 + f4
+        d = prm.arm / math.sqrt(2.0)
+        tx = d * (-f1 - f2 + f3 + f4)
+        ty = d * (-f1 + f2 + f3 - f4)
+        tz = prm.torque_per_thrust * (-f1 + f2 - f3 + f4)
+
+        # translational dynamics
+        m = prm.mass
+        bx = 2.0 * (qx * qz + qy * qw)
+        by = 2.0 * (qy * qz - qx * qw)
+        bz = 1.0 - 2.0 * (qx * qx + qy * qy)
+        v = self._v
+        ax = (total * bx - prm.drag[0] * v[0]) / m
+        ay = (total * by - prm.drag[1] * v[1]) / m
+        az = (total * bz - prm.drag[2] * v[2]) / m - prm.gravity
+
+        if self.on_ground and az <= 0.0:
+            # resting on the floor: no motion, level, yaw kept
+            self._v = [0.0, 0.0, 0.0]
+            self._w = [0.0, 0.0, 0.0]
+            self._p[2] = 0.0
+            self._level_on_floor()
+            return
+        self.on_ground = False
+
+        v[0] += ax * h
+        v[1] += ay * h
+        v[2] += az * h
+        p = self._p
+        p[0] += v[0] * h
+        p[1] += v[1] * h
+        p[2] += v[2] * h
+
+        # rotational dynamics (body frame)
+        jx, jy, jz = prm.inertia
+        wx, wy, wz = self._w
+        dwx = (tx - (wy * jz * wz - wz * jy * wy)) / jx
+        dwy = (ty - (wz * jx * wx - wx * jz * wz)) / jy
+        dwz = (tz - (wx * jy * wy - wy * jx * wx)) / jz
+        wx += dwx * h
+        wy += dwy * h
+        wz += dwz * h
+        self._w = [wx, wy, wz]
+        # q ← q ⊗ exp(½ ω h)
+        wn = math.sqrt(wx * wx + wy * wy + wz * wz)
+        if wn > 1e-12:
+            half = 0.5 * wn * h
+            s = math.sin(half) / wn
+            rx, ry, rz, rw = wx * s, wy * s, wz * s, math.cos(half)
+            nx = qw * rx + qx * rw + qy * rz - qz * ry
+            ny = qw * ry - qx * rz + qy * rw + qz * rx
+            nz = qw * rz + qx * ry - qy * rx + qz * rw
+            nw = qw * rw - qx * rx - qy * ry - qz * rz
+            n = math.sqrt(nx * nx + ny * ny + nz * nz + nw * nw)
+            self._q = [nx / n, ny / n, nz / n, nw / n]
+
+        if p[2] <= 0.0:
+            if -v[2] > prm.crash_speed:
+                self.crashed = True
+                logger.info("crashed into the floor at %.2f m/s", -v[2])
+            p[2] = 0.0
+            self._v = [0.0, 0.0, 0.0]
+            self._w = [0.0, 0.0, 0.0]
+            self.on_ground = True
+            self._level_on_floor()
+
+    def _level_on_floor(self) -> None:
+        yaw = self._yaw()
+        self._q = [0.0, 0.0, math.sin(yaw / 2.0), math.cos(yaw / 2.0)]
