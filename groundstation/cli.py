@@ -32,3 +32,9 @@ app.add_typer(logs_app, name="logs")
 from groundstation.commands.sim import sim_command  # noqa: E402
 
 app.command("sim")(sim_command)
+
+from groundstation.commands.replay import replay  # noqa: E402
+
+app.command("replay")(replay)
+
+import groundstation.commands.bench_paper  # noqa: E402, F401  (registers `bench paper`)

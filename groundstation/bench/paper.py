@@ -1,0 +1,596 @@
+"""``bench paper``: the paper's Table I (quality) and Table III (timing), ours beside theirs.
+
+Scenarios (DESIGN.md §5–6): lemniscate, planar ω = 0.4 and ω = 0.6, 3D
+ω = 0.6, 60 s from the origin, as-flown weights, zero velocity references,
+preview window at the current sample; controllers MPC, MPCMB, eIC, IC.
+Percentages are relative to the paper's baseline row of each block (MPC in
+2D, MPCMB in 3D), computed the same way for our numbers:
+``100 (v - v_base) / v_base``.
+
+Besides the table, a few *isolation runs* explain where we differ from the
+paper: the saturated preview LQR beside MPC (an exact N = 800 MPC equals
+it), IC with the textbook preview window (``x̄_{k+1…}``), MPCMB with the
+unscaled and the tied variants, and eIC with the general HiGHS LP (the
+timing cost of a generic solver). Everything is written into ``--out``:
+``report.md``, ``paper.json`` and PNG figures.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from groundstation.control.controller import (
+    ControllerKind,
+    ControllerOptions,
+    MpcmbWeighting,
+    PreviewWindow,
+)
+from groundstation.sim.runner import SimConfig, SimResult, simulate
+from groundstation.trajectory import lemniscate
+
+logger = logging.getLogger(__name__)
+
+CONTROLLERS: tuple[ControllerKind, ...] = (
+    ControllerKind.MPC,
+    ControllerKind.MPCMB,
+    ControllerKind.EIC,
+    ControllerKind.IC,
+)
+"""The paper's rows, in its order."""
+
+
+@dataclass(frozen=True)
+class PaperRow:
+    """One row of the paper's tables (``nan`` where the paper has no value)."""
+
+    J: float
+    ISE: float  # [m²·s]
+    E: float
+    total_s: float = math.nan  # Table III t [s]
+    max_ms: float = math.nan  # Table III t_max [ms]
+    ise_axis: tuple[float, float] | None = None  # (y, z) authors' notebooks
+    e_axis: tuple[float, float] | None = None  # (y, z) authors' notebooks
+
+
+# Source: Bouček, Flídr, Straka, "Trajectory Tracking for UAVs: An Interpolating Control
+# Approach", Table I (J, ISE, E) and Table III (t, t_max); per-axis ISE/E at planar
+# ω = 0.6 from the authors' notebooks as quoted in DESIGN.md §6.
+PAPER: dict[str, dict[str, PaperRow]] = {
+    "planar-0.4": {
+        "mpc": PaperRow(7.07, 1.76, 21.20),
+        "mpcmb": PaperRow(7.74, 2.19, 16.80),
+        "eic": PaperRow(8.23, 1.73, 27.30),
+        "ic": PaperRow(8.68, 1.50, 33.80),
+    },
+    "planar-0.6": {
+        "mpc": PaperRow(13.60, 2.02, 61.20, 4180, 9507, (2.02, 0.0046), (19.7, 41.4)),
+        "mpcmb": PaperRow(15.70, 2.64, 58.30, 247, 230, (2.62, 0.0207), (17.3, 40.9)),
+        "eic": PaperRow(16.40, 1.73, 79.30, 49, 44, (1.71, 0.0226), (37.4, 42.0)),
+        "ic": PaperRow(23.50, 3.86, 98.00, 75, 45, (3.79, 0.0699), (48.8, 49.2)),
+    },
+    "3d-0.6": {
+        "mpcmb": PaperRow(52.8, 6.40, 2.79, 335, 374),
+        "eic": PaperRow(73.8, 2.71, 3.77, 72, 68),
+        "ic": PaperRow(192.0, 5.20, 4.68, 109, 51),
+    },
+}
+PAPER_PROVENANCE = (
+    "Bouček, Flídr, Straka, 'Trajectory Tracking for UAVs: An Interpolating Control Approach', "
+    "Table I (J, ISE, E) and Table III (t [s], t_max [ms]); per-axis values at planar ω = 0.6 "
+    "from the authors' notebooks (DESIGN.md §6). The paper's MPC was not run in 3D."
+)
+BASELINE = {"planar-0.4": "mpc", "planar-0.6": "mpc", "3d-0.6": "mpcmb"}
+
+
+@dataclass(frozen=True)
+class Scenario:
+    name: str  # e.g. "planar-0.6"
+    model: str  # "planar" | "3d"
+    omega: float  # [rad/s]
+
+
+SCENARIOS: tuple[Scenario, ...] = (
+    Scenario("planar-0.4", "planar", 0.4),
+    Scenario("planar-0.6", "planar", 0.6),
+    Scenario("3d-0.6", "3d", 0.6),
+)
+
+
+@dataclass(frozen=True)
+class Isolation:
+    """A run that isolates one cause of a difference from the paper."""
+
+    name: str
+    scenario: str
+    controller: ControllerKind
+    options: ControllerOptions
+    question: str
+    lp_method: str = "auto"
+
+
+def isolation_runs(base: ControllerOptions) -> tuple[Isolation, ...]:
+    return (
+        Isolation(
+            "lqr-preview",
+            "planar-0.6",
+            ControllerKind.LQR,
+            base,
+            "Does an exact N = 800 MPC equal the saturated preview LQR (so the paper's MPC "
+            "numbers cannot come from the stated problem)?",
+        ),
+        Isolation(
+            "ic-window-next",
+            "planar-0.6",
+            ControllerKind.IC,
+            replace(base, preview_window=PreviewWindow.NEXT),
+            "How much does the preview-window convention move IC (x̄_{k+1…} instead of x̄_k…)?",
+        ),
+        Isolation(
+            "mpcmb-unscaled",
+            "planar-0.6",
+            ControllerKind.MPCMB,
+            replace(base, mpcmb_weighting=MpcmbWeighting.UNSCALED),
+            "MPCMB with coarse stages weighted like fine ones.",
+        ),
+        Isolation(
+            "mpcmb-tied",
+            "planar-0.6",
+            ControllerKind.MPCMB,
+            replace(base, mpcmb_tied=True),
+            "MPCMB whose first fine step shares the first coarse move.",
+        ),
+        Isolation(
+            "eic-highs",
+            "planar-0.6",
+            ControllerKind.EIC,
+            base,
+            "Timing of eIC with a general LP solver (HiGHS, reused model) instead of the exact "
+            "2-D closed form.",
+            lp_method="highs",
+        ),
+    )
+
+
+@dataclass
+class PaperBench:
+    """All runs of one ``bench paper``."""
+
+    duration_s: float
+    quick: bool
+    results: dict[str, dict[str, SimResult]] = field(default_factory=dict)
+    isolations: dict[str, SimResult] = field(default_factory=dict)
+    errors: dict[str, str] = field(default_factory=dict)
+    run_wall_s: dict[str, float] = field(default_factory=dict)  # [s] each run incl. design
+
+
+def _factory_with(lp_method: str) -> Callable[..., Any] | None:
+    if lp_method == "auto":
+        return None
+    from groundstation.control.factory import make_axis_controller
+
+    def make(kind: ControllerKind, axis: Any, options: ControllerOptions) -> Any:
+        return make_axis_controller(kind, axis, options, lp_method=lp_method)
+
+    return make
+
+
+def run_paper_bench(
+    *,
+    quick: bool = False,
+    duration_s: float | None = None,
+    controllers: Sequence[ControllerKind] = CONTROLLERS,
+    scenarios: Sequence[Scenario] = SCENARIOS,
+    with_isolations: bool = True,
+    options: ControllerOptions | None = None,
+    on_run: Callable[[str], None] | None = None,
+    on_done: Callable[[str, float], None] | None = None,
+) -> PaperBench:
+    """Run every scenario × controller (and the isolation runs); failures are recorded."""
+    options = options if options is not None else ControllerOptions()
+    dur = duration_s if duration_s is not None else (4.0 if quick else 60.0)
+    bench = PaperBench(duration_s=dur, quick=quick)
+
+    def one(key: str, cfg: SimConfig, lp_method: str = "auto") -> SimResult | None:
+        if on_run is not None:
+            on_run(key)
+        t0 = time.perf_counter()
+        try:
+            res = simulate(cfg, factory=_factory_with(lp_method))
+        except Exception as exc:  # a missing or failing controller must not hide the others
+            logger.warning("run %s failed: %s", key, exc)
+            bench.errors[key] = f"{type(exc).__name__}: {exc}"
+            res = None
+        wall = time.perf_counter() - t0
+        bench.run_wall_s[key] = wall
+        if on_done is not None:
+            on_done(key, wall)
+        return res
+
+    for sc in scenarios:
+        traj = lemniscate(omega=sc.omega, duration=dur, model=sc.model)
+        bench.results[sc.name] = {}
+        for kind in controllers:
+            cfg = SimConfig(controller=kind, model=sc.model, trajectory=traj, options=options)
+            res = one(f"{sc.name}/{kind.value}", cfg)
+            if res is not None:
+                bench.results[sc.name][kind.value] = res
+    if with_isolations:
+        by_name = {s.name: s for s in SCENARIOS}
+        for iso in isolation_runs(options):
+            sc = by_name[iso.scenario]
+            traj = lemniscate(omega=sc.omega, duration=dur, model=sc.model)
+            cfg = SimConfig(
+                controller=iso.controller, model=sc.model, trajectory=traj, options=iso.options
+            )
+            res = one(f"isolation/{iso.name}", cfg, iso.lp_method)
+            if res is not None:
+                bench.isolations[iso.name] = res
+    return bench
+
+
+# -- report ---------------------------------------------------------------------------
+
+
+def _pct(v: float, base: float) -> str:
+    if not (math.isfinite(v) and math.isfinite(base)) or base == 0:
+        return "–"
+    return f"{100.0 * (v - base) / base:+.1f}"
+
+
+def _fmt(v: float, nd: int = 3) -> str:
+    if not math.isfinite(v):
+        return "–"
+    if abs(v) >= 1000:
+        return f"{v:.0f}"
+    return f"{v:.{nd}g}" if abs(v) < 0.1 else f"{v:.{nd}f}".rstrip("0").rstrip(".")
+
+
+def _diff(ours: float, paper: float) -> str:
+    if not (math.isfinite(ours) and math.isfinite(paper)) or paper == 0:
+        return "–"
+    return f"{100.0 * (ours - paper) / paper:+.1f} %"
+
+
+def table_one(bench: PaperBench, scenario: str) -> list[str]:
+    """Markdown lines: Table I block of one scenario, ours beside the paper's."""
+    paper = PAPER.get(scenario, {})
+    ours = bench.results.get(scenario, {})
+    base_key = BASELINE[scenario]
+    lines = [
+        f"| {scenario} | J | % | J paper | % paper | ISE | % | ISE paper | % paper "
+        "| E | % | E paper | % paper |",
+        "|---|" + "---:|" * 12,
+    ]
+    base_ours = ours.get(base_key)
+    base_paper = paper.get(base_key)
+    for kind in [k.value for k in CONTROLLERS]:
+        if kind not in ours and kind not in paper:
+            continue
+        m = ours[kind].metrics if kind in ours else None
+        p = paper.get(kind)
+        cells = [kind.upper()]
+        for key in ("J", "ISE", "E"):
+            v = getattr(m, key) if m is not None else math.nan
+            vb = getattr(base_ours.metrics, key) if base_ours is not None else math.nan
+            pv = getattr(p, key) if p is not None else math.nan
+            pb = getattr(base_paper, key) if base_paper is not None else math.nan
+            cells += [
+                _fmt(v),
+                "–" if kind == base_key else _pct(v, vb),
+                _fmt(pv),
+                "–" if kind == base_key else _pct(pv, pb),
+            ]
+        lines.append("| " + " | ".join(cells) + " |")
+    return lines
+
+
+def per_axis_table(bench: PaperBench, scenario: str = "planar-0.6") -> list[str]:
+    paper = PAPER[scenario]
+    ours = bench.results.get(scenario, {})
+    lines = [
+        "| controller | ISE y | paper | Δ | ISE z | paper | Δ "
+        "| E y | paper | Δ | E z | paper | Δ |",
+        "|---|" + "---:|" * 12,
+    ]
+    for kind in [k.value for k in CONTROLLERS]:
+        if kind not in ours:
+            continue
+        m = ours[kind].metrics
+        p = paper[kind]
+        cells = [kind.upper()]
+        for key, pa in (("ISE", p.ise_axis), ("E", p.e_axis)):
+            for i, axis in enumerate(("y", "z")):
+                v = getattr(m.per_axis[axis], key)
+                pv = pa[i] if pa is not None else math.nan
+                cells += [_fmt(v, 4), _fmt(pv, 4), _diff(v, pv)]
+        lines.append("| " + " | ".join(cells) + " |")
+    return lines
+
+
+def table_three(bench: PaperBench, scenario: str) -> list[str]:
+    paper = PAPER.get(scenario, {})
+    ours = bench.results.get(scenario, {})
+    base_key = BASELINE[scenario]
+    lines = [
+        f"| {scenario} | t [s] | % | t paper [s] | % paper | median [µs] | p99 [µs] "
+        "| t_max [ms] | % | t_max paper [ms] | % paper | overruns | wall [s] |",
+        "|---|" + "---:|" * 12,
+    ]
+    base = ours.get(base_key)
+    pbase = paper.get(base_key)
+    for kind in [k.value for k in CONTROLLERS]:
+        if kind not in ours and kind not in paper:
+            continue
+        r = ours.get(kind)
+        p = paper.get(kind)
+        c = r.metrics.compute if r is not None else None
+        tot = c.total_s if c else math.nan
+        mx = c.max_ms if c else math.nan
+        btot = base.metrics.compute.total_s if base is not None else math.nan
+        bmx = base.metrics.compute.max_ms if base is not None else math.nan
+        pt = p.total_s if p else math.nan
+        pm = p.max_ms if p else math.nan
+        is_base = kind == base_key
+        cells = [
+            kind.upper(),
+            f"{tot:.3f}" if c else "–",
+            "–" if is_base else _pct(tot, btot),
+            _fmt(pt),
+            "–" if is_base else _pct(pt, pbase.total_s if pbase else math.nan),
+            f"{c.median_ms * 1e3:.1f}" if c else "–",
+            f"{c.p99_ms * 1e3:.1f}" if c else "–",
+            f"{mx:.3f}" if c else "–",
+            "–" if is_base else _pct(mx, bmx),
+            _fmt(pm),
+            "–" if is_base else _pct(pm, pbase.max_ms if pbase else math.nan),
+            str(r.metrics.overruns) if r else "–",
+            f"{bench.run_wall_s.get(f'{scenario}/{kind}', math.nan):.1f}",
+        ]
+        lines.append("| " + " | ".join(cells) + " |")
+    return lines
+
+
+def isolation_table(bench: PaperBench, options: ControllerOptions) -> list[str]:
+    lines = [
+        "| run | question | J | ISE | E | infeasible steps | median [µs] | max [ms] |",
+        "|---|---|---:|---:|---:|---:|---:|---:|",
+    ]
+    for iso in isolation_runs(options):
+        r = bench.isolations.get(iso.name)
+        if r is None:
+            err = bench.errors.get(f"isolation/{iso.name}", "not run")
+            lines.append(f"| {iso.name} | {iso.question} | – | – | – | – | – | {err} |")
+            continue
+        m = r.metrics
+        lines.append(
+            f"| {iso.name} | {iso.question} | {m.J:.3f} | {m.ISE:.4f} | {m.E:.2f} | "
+            f"{m.infeasible_steps} | {m.compute.median_ms * 1e3:.1f} | {m.compute.max_ms:.3f} |"
+        )
+    return lines
+
+
+def reference_energy_floor(scenario: Scenario, duration_s: float) -> float:
+    """``Ts Σ ‖p̈̄(t_k)‖²``: the E a perfect tracker of this reference needs."""
+    traj = lemniscate(omega=scenario.omega, duration=duration_s, model=scenario.model)
+    t = np.arange(traj.steps()) * 0.01
+    a = traj.acceleration(t)
+    idx = [{"x": 0, "y": 1, "z": 2}[ax.value] for ax in traj.axes]
+    return float(0.01 * np.sum(a[:, idx] ** 2))
+
+
+def orderings(bench: PaperBench, scenario: str = "planar-0.6") -> dict[str, Any]:
+    """The paper's claims, checked on our numbers."""
+    ours = {k: r.metrics for k, r in bench.results.get(scenario, {}).items()}
+    out: dict[str, Any] = {}
+    if not ours:
+        return out
+    four = [k for k in ("mpc", "mpcmb", "eic", "ic") if k in ours]
+    if "ic" in ours:
+        out["ic_highest_ISE"] = all(ours["ic"].ISE >= ours[k].ISE for k in four)
+        out["ic_highest_E"] = all(ours["ic"].E >= ours[k].E for k in four)
+    if "mpc" in ours:
+        out["mpc_lowest_J"] = all(ours["mpc"].J <= ours[k].J for k in four)
+    if "mpc" in ours and "mpcmb" in ours:
+        out["mpcmb_higher_ISE_than_mpc"] = ours["mpcmb"].ISE > ours["mpc"].ISE
+        out["mpcmb_lower_E_than_mpc"] = ours["mpcmb"].E < ours["mpc"].E
+    if "eic" in ours:
+        out["eic_lowest_ISE"] = all(ours["eic"].ISE <= ours[k].ISE for k in four)
+    out["J_order"] = sorted(four, key=lambda k: ours[k].J)
+    return out
+
+
+def to_json(bench: PaperBench, options: ControllerOptions) -> dict[str, Any]:
+    def paper_row(p: PaperRow) -> dict[str, Any]:
+        d: dict[str, Any] = {"J": p.J, "ISE": p.ISE, "E": p.E}
+        if math.isfinite(p.total_s):
+            d["total_s"], d["max_ms"] = p.total_s, p.max_ms
+        if p.ise_axis is not None and p.e_axis is not None:
+            d["per_axis"] = {
+                "y": {"ISE": p.ise_axis[0], "E": p.e_axis[0]},
+                "z": {"ISE": p.ise_axis[1], "E": p.e_axis[1]},
+            }
+        return d
+
+    return {
+        "duration_s": bench.duration_s,
+        "quick": bench.quick,
+        "options": {
+            "preset": options.preset.value,
+            "horizon": options.horizon,
+            "preview_window": options.preview_window.value,
+            "mpcmb_weighting": options.mpcmb_weighting.value,
+            "velocity_reference": "zero",
+        },
+        "ours": {
+            sc: {k: r.metrics.to_json() for k, r in runs.items()}
+            for sc, runs in bench.results.items()
+        },
+        "paper": {sc: {k: paper_row(p) for k, p in rows.items()} for sc, rows in PAPER.items()},
+        "paper_provenance": PAPER_PROVENANCE,
+        "baseline": BASELINE,
+        "isolations": {k: r.metrics.to_json() for k, r in bench.isolations.items()},
+        "orderings_planar_0.6": orderings(bench),
+        "run_wall_s": bench.run_wall_s,
+        "errors": bench.errors,
+    }
+
+
+# -- figures ---------------------------------------------------------------------------
+
+
+def plot_paths(bench: PaperBench, scenario: Scenario, path: Path) -> Path | None:
+    """Path in the plane per controller against the reference (paper Fig. 'Path from tracking')."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    runs = bench.results.get(scenario.name, {})
+    if not runs:
+        return None
+    kinds = [k.value for k in CONTROLLERS if k.value in runs]
+    fig, axes = plt.subplots(2, 2, figsize=(10, 7))
+    flat = list(np.ravel(axes))
+    h, v = (1, 2) if scenario.model == "planar" else (0, 1)
+    labels = ("y [m]", "height [m]") if scenario.model == "planar" else ("x [m]", "y [m]")
+    for ax, kind in zip(flat, kinds, strict=False):
+        r = runs[kind]
+        ax.plot(
+            r.reference_position[:, h], r.reference_position[:, v], "k--", lw=1.0, label="reference"
+        )
+        ax.plot(r.position[:, h], r.position[:, v], lw=1.3, label=kind.upper())
+        ax.plot(r.position[0, h], r.position[0, v], "ko", ms=4)
+        m = r.metrics
+        ax.set_title(f"{kind.upper()}: ISE {m.ISE:.3f}, E {m.E:.1f}")
+        ax.set_aspect("equal", adjustable="datalim")
+        ax.grid(True, alpha=0.3)
+        ax.legend(loc="upper right", fontsize=8)
+    for ax in flat[len(kinds) :]:
+        ax.set_visible(False)
+    for ax in axes[-1]:
+        ax.set_xlabel(labels[0])
+    for ax in axes[:, 0]:
+        ax.set_ylabel(labels[1])
+    fig.suptitle(
+        f"Lemniscate, {scenario.model}, ω = {scenario.omega} rad/s, "
+        f"{bench.duration_s:g} s from the origin"
+    )
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def plot_compute(bench: PaperBench, scenario: Scenario, path: Path) -> Path | None:
+    """Per-step compute time of the whole cascade, log scale (paper Fig. 'Computational time')."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    runs = bench.results.get(scenario.name, {})
+    if not runs:
+        return None
+    fig, ax = plt.subplots(figsize=(10, 4.5))
+    for kind in [k.value for k in CONTROLLERS if k.value in runs]:
+        r = runs[kind]
+        ax.semilogy(r.t, np.maximum(r.compute_s, 1e-7) * 1e3, lw=0.6, label=kind.upper())
+    ax.axhline(10.0, color="r", ls=":", lw=1.0, label="period 10 ms")
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel("cascade step compute time [ms]")
+    ax.set_title(f"Compute time per step, {scenario.model} ω = {scenario.omega}")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(loc="upper right", ncol=5, fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def write_outputs(
+    bench: PaperBench, out_dir: Path, *, options: ControllerOptions, command: str
+) -> dict[str, Path]:
+    """Write report.md, paper.json and the figures into ``out_dir``."""
+    import json
+
+    out_dir.mkdir(parents=True, exist_ok=True)
+    files: dict[str, Path] = {}
+    for sc in SCENARIOS:
+        p = plot_paths(bench, sc, out_dir / f"path_{sc.name}.png")
+        if p is not None:
+            files[f"path_{sc.name}"] = p
+        q = plot_compute(bench, sc, out_dir / f"compute_{sc.name}.png")
+        if q is not None:
+            files[f"compute_{sc.name}"] = q
+    doc = to_json(bench, options)
+    (out_dir / "paper.json").write_text(json.dumps(doc, indent=2) + "\n")
+    files["json"] = out_dir / "paper.json"
+    (out_dir / "report.md").write_text(render_report(bench, options, command, files))
+    files["report"] = out_dir / "report.md"
+    return files
+
+
+def render_report(
+    bench: PaperBench, options: ControllerOptions, command: str, files: dict[str, Path]
+) -> str:
+    lines = [
+        "# The paper's tables, reproduced",
+        "",
+        f"Produced by `{command}` ({bench.duration_s:g} s per run"
+        f"{', QUICK: shortened, not comparable to the paper' if bench.quick else ''}). "
+        f"Preset `{options.preset.value}`, zero velocity references, preview window "
+        f"`{options.preview_window.value}`, N = {options.horizon}, MPCMB weighting "
+        f"`{options.mpcmb_weighting.value}`. Lemniscate from the origin.",
+        "",
+        f"Paper values: {PAPER_PROVENANCE}",
+        "",
+        "Percentages are relative to the baseline row of each block (MPC in 2D, MPCMB in 3D), "
+        "as in the paper.",
+        "",
+        "## Table I: control quality",
+        "",
+    ]
+    for sc in SCENARIOS:
+        if sc.name in bench.results:
+            lines += table_one(bench, sc.name) + [""]
+    if "planar-0.6" in bench.results:
+        lines += ["### Per axis, planar ω = 0.6 (Δ = ours vs paper)", ""]
+        lines += per_axis_table(bench) + [""]
+        o = orderings(bench)
+        lines += ["### The paper's orderings on our planar ω = 0.6 numbers", ""]
+        lines += [f"- `{k}`: {v}" for k, v in o.items()] + [""]
+    lines += ["## Table III: compute time of the whole cascade step", ""]
+    for sc in SCENARIOS:
+        if sc.name in bench.results:
+            lines += table_three(bench, sc.name) + [""]
+    lines += [
+        "`t` is the summed compute time of all steps, `wall` the wall time of the run "
+        "(controller design, plant simulation and bookkeeping included).",
+        "",
+        "## Isolation runs (planar ω = 0.6)",
+        "",
+    ]
+    lines += isolation_table(bench, options) + [""]
+    floors = {sc.name: reference_energy_floor(sc, bench.duration_s) for sc in SCENARIOS}
+    lines += [
+        "Energy a perfect tracker needs, `Ts Σ ‖p̈̄‖²` of the reference itself: "
+        + ", ".join(f"{k}: {v:.1f}" for k, v in floors.items()),
+        "",
+    ]
+    if bench.errors:
+        lines += ["## Runs that failed", ""]
+        lines += [f"- `{k}`: {v}" for k, v in bench.errors.items()] + [""]
+    lines += ["## Figures", ""]
+    for key, p in files.items():
+        if p.suffix == ".png":
+            lines.append(f"![{key}]({p.name})")
+    lines.append("")
+    return "\n".join(lines)
