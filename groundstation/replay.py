@@ -1,0 +1,291 @@
+"""Replay a flight log in Rerun: one columnar send per entity, and a layout made for this job.
+
+Entities (timeline ``time``: seconds since the start of the run):
+
+- ``world`` (static, right-handed z up): ``reference_path`` (the whole reference
+  as a line strip), ``geofence`` (a wire box, when the log's ``run`` metadata has
+  ``geofence_min``/``geofence_max``), ``trail`` (one point per step; the 3D view
+  shows it from the start up to the time cursor, so it grows with the cursor),
+  ``reference_point`` (the current reference sample), ``cf`` (the pose as a
+  ``Transform3D`` per step) with ``cf/body`` (a static box and body axes).
+- ``position/<axis>/{flown,reference}`` [m], ``interpolation/<axis>`` (c),
+  ``input/<axis>`` (u [m/s²]), ``timing/{compute_ms,period_ms}`` and
+  ``timing/solve_ms/<axis>``, ``command/{roll,pitch,yaw_rate}`` [rad, rad/s]
+  and ``command/{thrust [N] | z [m]}``, ``events`` (text log), ``run`` (the
+  metadata and mission as a document).
+
+Everything temporal goes through ``RecordingStream.send_columns``: one call
+per entity, whatever the flight length.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+
+import numpy as np
+import rerun as rr
+import rerun.blueprint as rrb
+
+from groundstation.flightlog.reader import FlightLog, StepArrays
+
+logger = logging.getLogger(__name__)
+
+APPLICATION_ID = "groundstation_replay"
+TIMELINE = "time"
+
+_AXIS_COLORS = {"x": (230, 80, 80), "y": (80, 190, 80), "z": (80, 130, 240)}
+_FLOWN = (255, 170, 40)
+_REFERENCE = (170, 170, 170)
+_LEVELS = {
+    "debug": "DEBUG",
+    "info": "INFO",
+    "warning": "WARN",
+    "error": "ERROR",
+    "fatal": "CRITICAL",
+    "unknown": "INFO",
+}
+
+
+@dataclass(frozen=True)
+class ReplayStats:
+    """What was sent: rows per temporal entity."""
+
+    steps: int
+    events: int
+    rows: dict[str, int]  # entity path → temporal rows sent
+
+
+def new_recording(log: FlightLog, *, recording_id: str | None = None) -> rr.RecordingStream:
+    """A RecordingStream for one log (its id defaults to the log's start time, so it is stable)."""
+    rid = recording_id or f"flight-{log.start_time_ns}"
+    rec = rr.RecordingStream(APPLICATION_ID, recording_id=rid, send_properties=True)
+    return rec
+
+
+def blueprint(log: FlightLog) -> rrb.Blueprint:
+    """3D scene and events on the left; position vs reference, c, timing and commands right."""
+    arrays_axes = [a.axis.value for a in log.steps[0].axes] if log.steps else ["x", "y", "z"]
+    trail_range = rrb.VisibleTimeRanges(
+        [
+            rrb.VisibleTimeRange(
+                TIMELINE,
+                start=rrb.TimeRangeBoundary.infinite(),
+                end=rrb.TimeRangeBoundary.cursor_relative(),
+            )
+        ]
+    )
+    scene = rrb.Spatial3DView(
+        origin="world",
+        name="3D: flown trail, reference, pose, geofence",
+        overrides={"world/trail": [rr.Points3D.from_fields(), trail_range]},
+    )
+    position_views = [
+        rrb.TimeSeriesView(origin=f"position/{axis}", name=f"{axis}: flown vs reference [m]")
+        for axis in arrays_axes
+    ]
+    lower = rrb.Tabs(
+        rrb.TimeSeriesView(origin="interpolation", name="interpolation c"),
+        rrb.TimeSeriesView(origin="timing", name="compute [ms]"),
+        rrb.TimeSeriesView(origin="command", name="commands"),
+        rrb.TimeSeriesView(origin="input", name="input u [m/s²]"),
+        active_tab=0,
+    )
+    return rrb.Blueprint(
+        rrb.Horizontal(
+            rrb.Vertical(
+                scene,
+                rrb.Tabs(
+                    rrb.TextLogView(origin="events", name="events"),
+                    rrb.TextDocumentView(origin="run", name="run"),
+                ),
+                row_shares=[3, 1],
+            ),
+            rrb.Vertical(*position_views, lower, row_shares=[1] * len(position_views) + [1.3]),
+            column_shares=[1, 1],
+        ),
+        rrb.TimePanel(state="expanded"),
+        collapse_panels=True,
+    )
+
+
+def _scalar_series(
+    rec: rr.RecordingStream,
+    path: str,
+    times: rr.TimeColumn,
+    values: np.ndarray,
+    *,
+    name: str,
+    color: tuple[int, int, int],
+    rows: dict[str, int],
+) -> None:
+    rec.log(path, rr.SeriesLines(colors=[color], names=[name], widths=[1.5]), static=True)
+    rec.send_columns(path, indexes=[times], columns=rr.Scalars.columns(scalars=values))
+    rows[path] = int(values.shape[0])
+
+
+def send_log(log: FlightLog, rec: rr.RecordingStream) -> ReplayStats:
+    """Send a whole log to ``rec`` (columnar), statics included."""
+    rows: dict[str, int] = {}
+    a = StepArrays.from_steps(log.steps)
+    k = a.t.shape[0]
+    times = rr.TimeColumn(TIMELINE, duration=a.t)
+
+    rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
+    rec.log("run", rr.TextDocument(_run_document(log), media_type="text/markdown"), static=True)
+    if k:
+        rec.log(
+            "world/reference_path",
+            rr.LineStrips3D([a.reference_position], colors=[_REFERENCE], radii=[0.004]),
+            static=True,
+        )
+    fence = log.geofence()
+    if fence is not None:
+        lo, hi = fence
+        rec.log(
+            "world/geofence",
+            rr.Boxes3D(
+                centers=[(lo + hi) / 2],
+                half_sizes=[(hi - lo) / 2],
+                colors=[(220, 60, 60)],
+                radii=[0.006],
+                fill_mode="majorwireframe",
+                labels=["geofence"],
+            ),
+            static=True,
+        )
+    rec.log(
+        "world/cf/body",
+        rr.Boxes3D(half_sizes=[(0.046, 0.046, 0.012)], colors=[(60, 60, 60)], fill_mode="solid"),
+        rr.Arrows3D(
+            vectors=[(0.12, 0, 0), (0, 0.12, 0), (0, 0, 0.12)],
+            colors=[(230, 60, 60), (60, 200, 60), (60, 100, 240)],
+            radii=[0.006],
+        ),
+        static=True,
+    )
+
+    if k:
+        rec.send_columns(
+            "world/cf",
+            indexes=[times],
+            columns=rr.Transform3D.columns(translation=a.position, quaternion=a.quaternion),
+        )
+        rows["world/cf"] = k
+        rec.log("world/trail", rr.Points3D.from_fields(colors=[_FLOWN], radii=[0.008]), static=True)
+        rec.send_columns(
+            "world/trail", indexes=[times], columns=rr.Points3D.columns(positions=a.position)
+        )
+        rows["world/trail"] = k
+        rec.log(
+            "world/reference_point",
+            rr.Points3D.from_fields(colors=[(40, 200, 255)], radii=[0.02]),
+            static=True,
+        )
+        rec.send_columns(
+            "world/reference_point",
+            indexes=[times],
+            columns=rr.Points3D.columns(positions=a.reference_position),
+        )
+        rows["world/reference_point"] = k
+
+        for j, axis in enumerate("xyz"):
+            _scalar_series(
+                rec,
+                f"position/{axis}/flown",
+                times,
+                a.position[:, j],
+                name=f"{axis} flown",
+                color=_FLOWN,
+                rows=rows,
+            )
+            _scalar_series(
+                rec,
+                f"position/{axis}/reference",
+                times,
+                a.reference_position[:, j],
+                name=f"{axis} reference",
+                color=_REFERENCE,
+                rows=rows,
+            )
+        for j, axis in enumerate(a.axes):
+            color = _AXIS_COLORS.get(axis, (200, 200, 200))
+            _scalar_series(
+                rec,
+                f"interpolation/{axis}",
+                times,
+                a.c[:, j],
+                name=f"c {axis}",
+                color=color,
+                rows=rows,
+            )
+            _scalar_series(
+                rec, f"input/{axis}", times, a.u[:, j], name=f"u {axis}", color=color, rows=rows
+            )
+            _scalar_series(
+                rec,
+                f"timing/solve_ms/{axis}",
+                times,
+                a.solve_time_s[:, j] * 1e3,
+                name=f"solve {axis}",
+                color=color,
+                rows=rows,
+            )
+        _scalar_series(
+            rec,
+            "timing/compute_ms",
+            times,
+            a.compute_s * 1e3,
+            name="step compute",
+            color=(240, 240, 240),
+            rows=rows,
+        )
+        _scalar_series(
+            rec,
+            "timing/period_ms",
+            times,
+            a.period_s * 1e3,
+            name="loop period",
+            color=(150, 110, 220),
+            rows=rows,
+        )
+        sent = a.has_command
+        if np.any(sent):
+            cmd_times = rr.TimeColumn(TIMELINE, duration=a.t[sent])
+            cmd = a.command[sent]
+            names = ("roll", "pitch", "yaw_rate", "thrust", "z")
+            colors = ((230, 80, 80), (80, 190, 80), (200, 200, 80), (240, 240, 240), (80, 130, 240))
+            for j, name in enumerate(names):
+                column = cmd[:, j]
+                if not np.any(np.isfinite(column)):
+                    continue  # thrust in zdistance mode, z in thrust mode
+                _scalar_series(
+                    rec, f"command/{name}", cmd_times, column, name=name, color=colors[j], rows=rows
+                )
+
+    if log.events:
+        ev_times = rr.TimeColumn(TIMELINE, duration=np.array([e.t for e in log.events]))
+        rec.send_columns(
+            "events",
+            indexes=[ev_times],
+            columns=rr.TextLog.columns(
+                text=[e.text for e in log.events],
+                level=[_LEVELS.get(e.level, "INFO") for e in log.events],
+            ),
+        )
+        rows["events"] = len(log.events)
+    return ReplayStats(steps=k, events=len(log.events), rows=rows)
+
+
+def _run_document(log: FlightLog) -> str:
+    lines = ["# Run", ""]
+    for name, record in log.metadata.items():
+        lines.append(f"## {name}")
+        lines.extend(f"- **{k}**: {v}" for k, v in record.items())
+        lines.append("")
+    mission = log.mission_text
+    if mission:
+        lines += ["## mission file", "", "```toml", mission.rstrip(), "```"]
+    if not log.complete:
+        lines += ["", f"**Warning**: the log is damaged or cut off ({log.damage})."]
+    return "\n".join(lines)
