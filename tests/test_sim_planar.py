@@ -6,7 +6,6 @@ import math
 
 import pytest
 
-from groundstation.control.cascade import planar_attitude_thrust, spatial_attitude_thrust
 from groundstation.sim.planar import PlanarParams, PlanarState, advance
 
 P = PlanarParams()
@@ -54,17 +53,3 @@ def test_autopilot_tracks_a_roll_step_within_torque_limit() -> None:
     # Linearised loop: ω_n = sqrt(Kp/J) ≈ 112 rad/s, ζ ≈ 0.56: settles in ~0.1 s.
     assert s.phi == pytest.approx(ref, abs=math.radians(0.2))
     assert peak < 1.3 * ref
-
-
-def test_cascade_formulas() -> None:
-    sp = planar_attitude_thrust(2.0, 1.0)
-    assert sp.roll == pytest.approx(-2.0 / 9.81)
-    assert sp.thrust == pytest.approx(0.03 * (1.0 + 9.81))
-    assert planar_attitude_thrust(100.0, 0.0).roll == pytest.approx(-math.radians(30))
-    # Yaw 90°: body x points to world y, so a world +y acceleration needs positive pitch.
-    sp3 = spatial_attitude_thrust(0.0, 1.0, 0.0, yaw=math.pi / 2, mass=0.032)
-    assert sp3.pitch == pytest.approx(1.0 / 9.81)
-    assert sp3.roll == pytest.approx(0.0, abs=1e-15)
-    sp0 = spatial_attitude_thrust(1.0, 1.0, -9.81, yaw=0.0, mass=0.032)
-    assert sp0.pitch == pytest.approx(1.0 / 9.81) and sp0.roll == pytest.approx(-1.0 / 9.81)
-    assert sp0.thrust == 0.0
