@@ -211,7 +211,12 @@ class Polytope:
         """Vertices of a bounded 2-D polytope, (k, 2), counter-clockwise.
 
         Exact: the box of the rows' extent is clipped by every half-plane.
+        Computed once per value (the result is read-only).
         """
+        return self._vertices
+
+    @cached_property
+    def _vertices(self) -> NDArray[np.float64]:
         if self.dim != 2:
             raise DesignError("vertices() is implemented for 2-D polytopes only")
         F, g = normalise_rows(self.F, self.g)
@@ -233,7 +238,9 @@ class Polytope:
             verts, labels = clipped
         # The bounding box's own edges have (near) zero length once clipped.
         edge_len = np.linalg.norm(np.roll(verts, -1, axis=0) - verts, axis=1)
-        return verts[edge_len > 1e-10 * (1.0 + float(np.max(np.abs(verts))))]
+        out = np.ascontiguousarray(verts[edge_len > 1e-10 * (1.0 + float(np.max(np.abs(verts))))])
+        out.setflags(write=False)
+        return out
 
     def area(self) -> float:
         """Area of a 2-D polytope (shoelace formula on the vertices)."""
