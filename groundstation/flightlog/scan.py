@@ -164,7 +164,9 @@ def _iter_records(data: bytes, scan: McapScan) -> Iterator[tuple[int, int, objec
             if not scan.trailing_magic:
                 scan.damage = f"no MCAP magic after the footer (byte {pos})"
                 scan.damage_offset = pos
-            elif pos + len(MAGIC) != n:
+            else:
+                scan.good_until = pos + len(MAGIC)
+            if scan.trailing_magic and pos + len(MAGIC) != n:
                 scan.problems.append(
                     f"{n - pos - len(MAGIC)} bytes after the closing magic are ignored"
                 )

@@ -10,11 +10,33 @@ controller test: only a plausible, reproducible stream of records.
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 
 from groundstation.control.controller import ControlOutput, ControlStatus, EicBranch
 from groundstation.control.model import GRAVITY, TS, Z_ORIGIN_HEIGHT, Axis
+from groundstation.flightlog.writer import FlightLogWriter
 from groundstation.records import AxisStep, Command, CommandMode, StepRecord
+
+SYNTHETIC_METADATA = {
+    "mission": "synthetic-lab",
+    "controller": "eic",
+    "model": "synthetic",
+    "trajectory": "lab",
+    "omega": "0.6",
+    "preset": "as-flown",
+    "design_hash": "0" * 16,
+    "geofence_min": "-2.0,-1.5,0.0",
+    "geofence_max": "2.0,1.5,2.0",
+}
+"""Run metadata of the synthetic flight (geofence: the lab room, [m])."""
+
+SYNTHETIC_MISSION = """# synthetic lab mission (tests)
+name = "synthetic-lab"
+controller = "eic"
+duration_s = 30.0
+"""
 
 _K = np.array([13.746, 5.592])  # y high gain, DESIGN.md §2
 _U_MAX = 5.0  # [m/s²]
@@ -38,7 +60,7 @@ def synthetic_flight(
     n = int(round(duration_s / ts))
     t = np.arange(n) * ts
     ref_p, ref_v = lab_reference(t)
-    p = ref_p[0] + np.array([0.3, -0.2, -0.4])
+    p = ref_p[0] + np.array([0.3, -0.2, -0.1])
     v = np.zeros(3)
     steps: list[StepRecord] = []
     axes = (Axis.X, Axis.Y, Axis.Z)
@@ -113,3 +135,37 @@ def synthetic_flight(
         events = [(0.0, "info", "takeoff"), (min(1.0, t[-1]), "info", "tracking")]
         events.append((float(t[-1]), "warning", "synthetic flight ends"))
     return steps, events
+
+
+def write_synthetic_log(
+    target: Any,
+    steps: list[StepRecord],
+    events: list[tuple[float, str, str]],
+    *,
+    simulated_clock: bool = True,
+    **writer_options: Any,
+) -> FlightLogWriter:
+    """Write ``steps`` and ``events`` as a flight log; returns the (closed) writer.
+
+    With ``simulated_clock`` the writer's flush clock follows the steps' ``t``, as
+    in a real-time run, so chunks hold ``flush_interval_s`` of flight each.
+    """
+    now = [0.0]
+    if simulated_clock:
+        writer_options.setdefault("clock", lambda: now[0])
+    pending = sorted(events)
+    with FlightLogWriter.open(
+        target,
+        metadata=SYNTHETIC_METADATA,
+        mission_text=SYNTHETIC_MISSION,
+        mission_name="synthetic-lab.toml",
+        **writer_options,
+    ) as log:
+        for s in steps:
+            now[0] = s.t
+            while pending and pending[0][0] <= s.t:
+                log.event(*pending.pop(0))
+            log.write_step(s)
+        for e in pending:
+            log.event(*e)
+    return log

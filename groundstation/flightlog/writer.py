@@ -33,6 +33,7 @@ a disk sync per interval. A file cut off this way has no summary and footer;
 
 from __future__ import annotations
 
+import json
 import logging
 import math
 import os
@@ -103,6 +104,7 @@ _TOPIC_TYPES: dict[str, Any] = {
 METADATA_RUN = "run"
 METADATA_VERSIONS = "versions"
 METADATA_LOG = "log"
+METADATA_METRICS = "metrics"
 
 EVENT_LEVELS: dict[str, int] = {
     "debug": Log.DEBUG,
@@ -400,6 +402,14 @@ class FlightLogWriter:
             self._check_open()
             self._mcap.add_metadata(name, {str(k): str(v) for k, v in data.items()})
             self._sync()
+
+    def write_metrics(self, metrics_json: Mapping[str, Any]) -> None:
+        """Store the run's final metrics JSON (metadata ``metrics``, key ``json``).
+
+        ``groundstation logs info`` recomputes the metrics from the steps and says
+        whether they equal these.
+        """
+        self.add_metadata(METADATA_METRICS, {"json": json.dumps(metrics_json, allow_nan=True)})
 
     def flush(self) -> None:
         """Close the open chunk and hand everything to the OS now (``fsync`` if configured)."""
