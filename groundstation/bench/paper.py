@@ -114,6 +114,7 @@ class Isolation:
     options: ControllerOptions
     question: str
     lp_method: str = "auto"
+    duration_s: float | None = None  # [s] shorter than the table runs (slow reference solvers)
 
 
 def isolation_runs(base: ControllerOptions) -> tuple[Isolation, ...]:
@@ -155,6 +156,23 @@ def isolation_runs(base: ControllerOptions) -> tuple[Isolation, ...]:
             "Timing of eIC with a general LP solver (HiGHS, reused model) instead of the exact "
             "2-D closed form.",
             lp_method="highs",
+        ),
+        Isolation(
+            "mpcmb-cvxpy",
+            "planar-0.6",
+            ControllerKind.MPCMB,
+            replace(base, reference_solver=True),
+            "MPCMB solved by the CVXPY (DPP Parameters) + Clarabel reference formulation, "
+            "closer to the paper's CVXPY + GUROBI set-up: how much is modelling overhead?",
+        ),
+        Isolation(
+            "mpc-cvxpy-3s",
+            "planar-0.6",
+            ControllerKind.MPC,
+            replace(base, reference_solver=True),
+            "MPC N = 800 by the CVXPY + Clarabel reference formulation, first 3 s only "
+            "(the constrained start included): per-step cost of a generic modelling layer.",
+            duration_s=3.0,
         ),
     )
 
@@ -226,7 +244,10 @@ def run_paper_bench(
         by_name = {s.name: s for s in SCENARIOS}
         for iso in isolation_runs(options):
             sc = by_name[iso.scenario]
-            traj = lemniscate(omega=sc.omega, duration=dur, model=sc.model)
+            iso_dur = dur if iso.duration_s is None else min(dur, iso.duration_s)
+            if quick and iso.options.reference_solver:
+                iso_dur = min(iso_dur, 0.5)
+            traj = lemniscate(omega=sc.omega, duration=iso_dur, model=sc.model)
             cfg = SimConfig(
                 controller=iso.controller, model=sc.model, trajectory=traj, options=iso.options
             )
@@ -360,20 +381,117 @@ def table_three(bench: PaperBench, scenario: str) -> list[str]:
 
 def isolation_table(bench: PaperBench, options: ControllerOptions) -> list[str]:
     lines = [
-        "| run | question | J | ISE | E | infeasible steps | median [µs] | max [ms] |",
-        "|---|---|---:|---:|---:|---:|---:|---:|",
+        "| run | question | s | J | ISE | E | infeasible steps | median [µs] | max [ms] |",
+        "|---|---|---:|---:|---:|---:|---:|---:|---:|",
     ]
     for iso in isolation_runs(options):
         r = bench.isolations.get(iso.name)
         if r is None:
             err = bench.errors.get(f"isolation/{iso.name}", "not run")
-            lines.append(f"| {iso.name} | {iso.question} | – | – | – | – | – | {err} |")
+            lines.append(f"| {iso.name} | {iso.question} | – | – | – | – | – | – | {err} |")
             continue
         m = r.metrics
         lines.append(
-            f"| {iso.name} | {iso.question} | {m.J:.3f} | {m.ISE:.4f} | {m.E:.2f} | "
+            f"| {iso.name} | {iso.question} | {m.duration_s:g} | {m.J:.3f} | {m.ISE:.4f} | "
+            f"{m.E:.2f} | "
             f"{m.infeasible_steps} | {m.compute.median_ms * 1e3:.1f} | {m.compute.max_ms:.3f} |"
         )
+    return lines
+
+
+def j_components(r: SimResult) -> dict[str, float]:
+    """J split into its position, velocity and input terms (summed over the axes)."""
+    from groundstation.control.model import GainLevel, weights
+
+    Ts = r.config.Ts
+    out = {"position": 0.0, "velocity": 0.0, "input": 0.0}
+    for i, axis in enumerate(r.axes):
+        w = weights(r.config.options.preset, axis, GainLevel.HIGH)
+        e = r.state[:, i] - r.reference[:, i]
+        out["position"] += Ts * float(w.Q[0, 0]) * float(np.sum(e[:, 0] ** 2))
+        out["velocity"] += Ts * float(w.Q[1, 1]) * float(np.sum(e[:, 1] ** 2))
+        out["input"] += Ts * float(w.R[0, 0]) * float(np.sum(r.u[:, i] ** 2))
+    return out
+
+
+def j_table(bench: PaperBench, scenario: str = "planar-0.6") -> list[str]:
+    lines = [
+        "| controller | J | position term | velocity term | input term | J paper |",
+        "|---|---:|---:|---:|---:|---:|",
+    ]
+    for kind, r in bench.results.get(scenario, {}).items():
+        c = j_components(r)
+        p = PAPER.get(scenario, {}).get(kind)
+        lines.append(
+            f"| {kind.upper()} | {r.metrics.J:.2f} | {c['position']:.2f} | {c['velocity']:.2f} "
+            f"| {c['input']:.2f} | {_fmt(p.J) if p else '–'} |"
+        )
+    return lines
+
+
+def differences(bench: PaperBench) -> list[str]:
+    """Every Table I number more than 10 % from the paper's, with the reason and its evidence."""
+    lines: list[str] = []
+    lqr = bench.isolations.get("lqr-preview")
+    floors = {sc.name: reference_energy_floor(sc, bench.duration_s) for sc in SCENARIOS}
+    for sc in SCENARIOS:
+        for kind, r in bench.results.get(sc.name, {}).items():
+            p = PAPER.get(sc.name, {}).get(kind)
+            if p is None:
+                continue
+            m = r.metrics
+            for key in ("J", "ISE", "E"):
+                ours, theirs = getattr(m, key), getattr(p, key)
+                if abs(ours - theirs) <= 0.10 * abs(theirs):
+                    continue
+                head = f"- **{sc.name} {kind.upper()} {key}**: ours {_fmt(ours)}, paper "
+                head += f"{_fmt(theirs)} ({_diff(ours, theirs)}). "
+                if key == "J":
+                    c = j_components(r)
+                    why = (
+                        f"J convention: our J splits into position {c['position']:.2f}, "
+                        f"velocity {c['velocity']:.2f} and input {c['input']:.2f} terms. For IC "
+                        "and eIC at planar ω = 0.6 our ISE and E match the paper's within 0.5 % "
+                        "(per axis too), i.e. the same closed-loop motion, yet J differs: the "
+                        "paper's J is not `Ts Σ (eᵀQ_h e + R_h u²)` with the as-flown weights."
+                    )
+                elif sc.model == "3d" and key == "E":
+                    why = (
+                        f"not the same quantity: a perfect tracker of this reference already "
+                        f"needs E = Ts Σ‖p̈̄‖² = {floors[sc.name]:.1f}, far above the paper's "
+                        f"{_fmt(theirs)}; the paper's 3D E cannot be Ts Σ u² in m²/s⁴."
+                    )
+                elif sc.model == "3d":
+                    why = (
+                        "different 3D plant: ours is the simulated Crazyflie of this repository "
+                        "(m = 0.032 kg, firmware-like cascaded PID at 500 Hz, RPYT thrust through "
+                        "the PWM curve) where the paper used Gym-PyBullet-Drones; no run here "
+                        "isolates this."
+                    )
+                elif kind in ("mpc", "mpcmb"):
+                    ev = ""
+                    if lqr is not None:
+                        ev = (
+                            f" The saturated preview LQR (isolation `lqr-preview`) gives ISE "
+                            f"{lqr.metrics.ISE:.3f}, E {lqr.metrics.E:.1f}, J {lqr.metrics.J:.2f}"
+                            f" on the same run (planar ω = 0.6)."
+                        )
+                    why = (
+                        "exact MPC: solved exactly, an N = 800 MPC with these weights equals the "
+                        "saturated preview LQR except during the first second, so it tracks "
+                        "better than the paper's MPC; the paper's MPC/MPCMB numbers do not "
+                        "follow from the stated problem and we do not tune to them." + ev
+                    )
+                elif sc.name == "planar-0.4" and kind == "eic":
+                    why = (
+                        "not explained by any run here. The same eIC code matches the paper at "
+                        "ω = 0.6 within 0.5 % (ISE and E, per axis), and the paper's ω = 0.4 "
+                        "ISE (1.73) equals its ω = 0.6 value to three digits: possibly a table "
+                        "error."
+                    )
+                else:
+                    why = "no isolated cause."
+                lines.append(head + why)
     return lines
 
 
@@ -567,6 +685,12 @@ def render_report(
         o = orderings(bench)
         lines += ["### The paper's orderings on our planar ω = 0.6 numbers", ""]
         lines += [f"- `{k}`: {v}" for k, v in o.items()] + [""]
+    if "planar-0.6" in bench.results:
+        lines += ["### J split into its terms, planar ω = 0.6", ""]
+        lines += j_table(bench) + [""]
+    diff = [] if bench.quick else differences(bench)
+    if diff:
+        lines += ["### Differences from the paper above 10 %, and why", ""] + diff + [""]
     lines += ["## Table III: compute time of the whole cascade step", ""]
     for sc in SCENARIOS:
         if sc.name in bench.results:
@@ -574,6 +698,12 @@ def render_report(
     lines += [
         "`t` is the summed compute time of all steps, `wall` the wall time of the run "
         "(controller design, plant simulation and bookkeeping included).",
+        "",
+        "Timing differs from the paper's by two to four orders of magnitude everywhere: the "
+        "paper modelled every LP/QP in CVXPY and solved it with GUROBI on each step; here the "
+        "interpolation LPs use an exact 2-D closed form and the QPs a condensed problem solved "
+        "by daqp (fast path: unconstrained optimum when feasible). The isolation runs "
+        "`eic-highs`, `mpcmb-cvxpy` and `mpc-cvxpy-3s` measure generic solvers on this machine.",
         "",
         "## Isolation runs (planar ω = 0.6)",
         "",
