@@ -66,7 +66,7 @@ class QuadrotorParams:
     motor_tau: float = 0.02  # [s] first-order motor lag (ours)
     drag: tuple[float, float, float] = (0.01, 0.01, 0.02)  # k_d [N·s/m] linear drag (ours)
     gravity: float = 9.81  # [m/s²]
-    crash_speed: float = 1.0  # [m/s] floor impact speed that counts as a crash (ours)
+    crash_speed: float = 1.5  # [m/s] impact that counts as a crash (a drop from 11 cm; ours)
     jitter_std: float = 0.001  # [m] Lighthouse white position jitter
     bias_std: float = 0.01  # [m] stationary std of the slowly varying bias
     bias_tau: float = 5.0  # [s] correlation time of the bias
@@ -138,9 +138,11 @@ def rpy_to_quaternion(roll: float, pitch: float, yaw: float) -> tuple[float, flo
 class Quadrotor:
     """The simulated Crazyflie's body and on-board controllers.
 
-    ``Quadrotor(params, seed)``; command it with :meth:`set_rpyt`,
-    :meth:`set_zdistance`, :meth:`set_position`, :meth:`set_hover` or
-    :meth:`stop`; :meth:`advance` steps physics at 1 kHz and the on-board loops
+    ``Quadrotor(params, seed)`` (``position`` [m] and ``yaw`` [rad] at start,
+    ``noise=False`` for a noise-free estimate, ``motor_thrust`` [N] per motor
+    at start, e.g. ``params.mass * params.gravity / 4`` to start in hover);
+    command it with :meth:`set_rpyt`, :meth:`set_zdistance`, :meth:`set_position`,
+    :meth:`set_hover` or :meth:`stop`; :meth:`advance` steps physics at 1 kHz and the on-board loops
     at 500/100 Hz; read :attr:`state` (truth) and :attr:`estimate`.
     """
 
@@ -153,6 +155,7 @@ class Quadrotor:
         yaw: float = 0.0,
         gains: FirmwareGains | None = None,
         noise: bool = True,
+        motor_thrust: float = 0.0,
     ) -> None:
         self.params = params or QuadrotorParams()
         self.controller = OnboardController(gains)
@@ -164,10 +167,11 @@ class Quadrotor:
         self._v = [0.0, 0.0, 0.0]
         self._q = list(rpy_to_quaternion(0.0, 0.0, yaw))
         self._w = [0.0, 0.0, 0.0]
-        self._f = [0.0, 0.0, 0.0, 0.0]
+        self._f = [float(motor_thrust)] * 4  # [N] per motor, e.g. already spinning at hover
         self._pwm = (0.0, 0.0, 0.0, 0.0)
         self.on_ground = self._p[2] <= 0.0
         self.crashed = False
+        self.last_impact_speed = 0.0  # [m/s] speed of the last touchdown
         self.motors_enabled = True
         self._bias = [0.0, 0.0, 0.0]
         self._bias_rate = [0.0, 0.0, 0.0]
@@ -362,6 +366,7 @@ class Quadrotor:
             self._q = [nx / n, ny / n, nz / n, nw / n]
 
         if p[2] <= 0.0:
+            self.last_impact_speed = -v[2]
             if -v[2] > prm.crash_speed:
                 self.crashed = True
                 logger.info("crashed into the floor at %.2f m/s", -v[2])
