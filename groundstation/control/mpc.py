@@ -1,0 +1,90 @@
+"""MPC with an 8 s horizon (N = 800), exact, in about a tenth of a millisecond per step.
+
+Paper eq. (4) at the current step, with the window ``x̄_0 … x̄_N`` (row 0 = x̄_k, the
+current state's reference, so the controller reads N + 1 rows)::
+
+    min_{u_0..u_{N-1}}  Σ_{i=0}^{N-1} [(x_i - x̄_i)ᵀQ_h(x_i - x̄_i) + u_iᵀR_h u_i]
+                        + (x_N - x̄_N)ᵀQ_h(x_N - x̄_N)
+    s.t. x_{i+1} = A x_i + B u_i,  |u_i| ≤ u_max,  |x_i| ≤ x_max (i = 1..N),  x_0 = x_k.
+
+``Q_h, R_h`` = ``weights(preset, axis, HIGH)``; the terminal weight is ``Q_h``. The state
+of the current step is given, so it carries no constraint (a state outside the box still
+gets a plan back into it).
+
+Fast exact path (``groundstation.control.qp``): the unconstrained optimum by an O(N)
+tracking sweep; if it is feasible it is the answer (most steps of a tracking run); else
+the input-box relaxation with daqp, accepted if its plan meets the state box; else the
+full condensed QP with daqp. Infeasible QP → status INFEASIBLE and the unconstrained
+``u_0`` (≈ the preview LQR's) saturated to the input box.
+"""
+
+from __future__ import annotations
+
+import logging
+
+import numpy as np
+
+from groundstation.control.controller import AxisController, ControllerKind, ControllerOptions
+from groundstation.control.model import AxisModel, GainLevel, weights
+from groundstation.control.qp import (
+    BoxQpSolver,
+    ExactBoxMpc,
+    FiniteHorizonTracker,
+    LtiStateDelta,
+    StageProblem,
+    condense,
+)
+from groundstation.errors import UserInputError
+
+logger = logging.getLogger(__name__)
+
+
+def mpc_problem(model: AxisModel, options: ControllerOptions) -> StageProblem:
+    """Paper eq. (4) as a stage problem: N stages of the Ts model, one move per stage."""
+    N = int(options.horizon)
+    if N < 2:
+        raise UserInputError(f"MPC horizon must be at least 2 samples, got {N}")
+    w = weights(options.preset, model.axis, GainLevel.HIGH)
+    return StageProblem(
+        A=np.broadcast_to(model.A, (N, 2, 2)).copy(),
+        B=np.broadcast_to(model.B, (N, 2, 1)).copy(),
+        Q=np.array(w.Q, dtype=float),
+        R=float(w.R[0, 0]),
+        state_weight=np.ones(N),
+        input_weight=np.ones(N),
+        blocking=np.eye(N),
+        sample_index=np.arange(N + 1),
+        stage_duration=np.full(N, model.Ts),
+        x_max=np.array(model.x_max, dtype=float),
+        u_max=float(model.u_max),
+    )
+
+
+class Mpc(ExactBoxMpc):
+    """MPC, N = options.horizon, on the fast exact path (``build_mpc``)."""
+
+
+def build_mpc(model: AxisModel, options: ControllerOptions) -> AxisController:
+    """The MPC controller of one axis (offline design: about a second at N = 800).
+
+    ``options.reference_solver`` selects the CVXPY + Clarabel formulation instead.
+    """
+    problem = mpc_problem(model, options)
+    if options.reference_solver:
+        from groundstation.control.mpc_reference import ReferenceMpc
+
+        return ReferenceMpc(kind=ControllerKind.MPC, problem=problem)
+    tracker = FiniteHorizonTracker.design(
+        A=model.A, B=model.B, Q=problem.Q, R=problem.R, Q_N=problem.Q, N=problem.stages
+    )
+    cond = condense(problem)
+    if logger.isEnabledFor(logging.DEBUG):
+        logger.debug("MPC %s: cond(H) = %.3g", model.axis.value, cond.condition_number())
+    solver = BoxQpSolver(cond.H, cond.state_rows)
+    return Mpc(
+        kind=ControllerKind.MPC,
+        problem=problem,
+        unconstrained=tracker.solve,
+        solver=solver,
+        state_delta=LtiStateDelta(model.A, model.B, problem.stages),
+    )
