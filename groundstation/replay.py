@@ -109,6 +109,12 @@ def blueprint(log: FlightLog) -> rrb.Blueprint:
     )
 
 
+def _time_column(t: np.ndarray) -> rr.TimeColumn:
+    """Seconds → a ``time`` column in whole nanoseconds, rounded (not truncated)."""
+    ns = np.round(np.asarray(t, dtype=float) * 1e9).astype(np.int64)
+    return rr.TimeColumn(TIMELINE, duration=ns.astype("timedelta64[ns]"))
+
+
 def _scalar_series(
     rec: rr.RecordingStream,
     path: str,
@@ -129,7 +135,7 @@ def send_log(log: FlightLog, rec: rr.RecordingStream) -> ReplayStats:
     rows: dict[str, int] = {}
     a = StepArrays.from_steps(log.steps)
     k = a.t.shape[0]
-    times = rr.TimeColumn(TIMELINE, duration=a.t)
+    times = _time_column(a.t)
 
     rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
     rec.log("run", rr.TextDocument(_run_document(log), media_type="text/markdown"), static=True)
@@ -251,7 +257,7 @@ def send_log(log: FlightLog, rec: rr.RecordingStream) -> ReplayStats:
         )
         sent = a.has_command
         if np.any(sent):
-            cmd_times = rr.TimeColumn(TIMELINE, duration=a.t[sent])
+            cmd_times = _time_column(a.t[sent])
             cmd = a.command[sent]
             names = ("roll", "pitch", "yaw_rate", "thrust", "z")
             colors = ((230, 80, 80), (80, 190, 80), (200, 200, 80), (240, 240, 240), (80, 130, 240))
@@ -264,7 +270,7 @@ def send_log(log: FlightLog, rec: rr.RecordingStream) -> ReplayStats:
                 )
 
     if log.events:
-        ev_times = rr.TimeColumn(TIMELINE, duration=np.array([e.t for e in log.events]))
+        ev_times = _time_column(np.array([e.t for e in log.events]))
         rec.send_columns(
             "events",
             indexes=[ev_times],
