@@ -43,8 +43,8 @@ def random_cases(axis: Axis, count: int, seed: int) -> list[tuple[np.ndarray, np
         x0 = rng.uniform(-1.0, 1.0, 2) * np.array([0.6 * m.x_max[0], 1.5])
         w = lemniscate_window(axis, int(rng.integers(0, 6000)), 802)
         w[:, 0] *= rng.uniform(0.3, 1.3)
-        if i % 4 == 0:
-            x0 = w[0].copy()
+        if i % 4 == 0:  # start on the reference (clipped into the box)
+            x0 = np.clip(w[0], -0.9 * m.x_max, 0.9 * m.x_max)
         cases.append((x0, w))
     return cases
 
