@@ -38,3 +38,7 @@ from groundstation.commands.replay import replay  # noqa: E402
 app.command("replay")(replay)
 
 import groundstation.commands.bench_paper  # noqa: E402, F401  (registers `bench paper`)
+
+from groundstation.commands.design import design_command  # noqa: E402
+
+app.command("design")(design_command)

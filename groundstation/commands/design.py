@@ -1,0 +1,148 @@
+"""``groundstation design``: the LQR gains and invariant sets behind IC and eIC, and a picture."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from groundstation.commands.common import handle_errors
+from groundstation.control.model import WeightPreset
+from groundstation.errors import UserInputError
+
+_COLOURS = {"l": "#9ecae1", "m": "#fdae6b", "h": "#d62728"}
+
+
+@handle_errors
+def design_command(
+    preset: Annotated[
+        WeightPreset,
+        typer.Option(help="LQR weight preset: the authors' as-flown set or the paper's printed."),
+    ] = WeightPreset.AS_FLOWN,
+    plot: Annotated[
+        Path | None,
+        typer.Option(help="Draw Ω_l ⊃ Ω_m ⊃ Ω_h per axis with the state box to this image."),
+    ] = None,
+    no_cache: Annotated[
+        bool, typer.Option("--no-cache", help="Recompute instead of loading the disk cache.")
+    ] = False,
+) -> None:
+    """Per axis and gain level: the LQR gain, the facets and area of its invariant set, times."""
+    if plot is not None:
+        if not plot.parent.exists():
+            raise UserInputError(
+                f"--plot {plot}: directory {plot.parent} does not exist; create it or pick "
+                "another path"
+            )
+        if plot.suffix.lower() not in (".png", ".pdf", ".svg"):
+            raise UserInputError(f"--plot {plot}: use a .png, .pdf or .svg file name")
+
+    from rich import box
+    from rich.console import Console
+    from rich.table import Table
+
+    from groundstation.control.controller import ControllerOptions
+    from groundstation.control.design import cache_dir, design_axis
+    from groundstation.control.model import Axis, GainLevel
+
+    options = ControllerOptions(preset=preset)
+    console = Console(width=max(Console().width, 100))
+    designs = {}
+    wall = {}
+    for axis in (Axis.Y, Axis.Z):
+        t0 = time.perf_counter()
+        designs[axis] = design_axis(axis, options, use_cache=not no_cache)
+        wall[axis] = time.perf_counter() - t0
+
+    table = Table(
+        title=f"Controller designs, preset {preset.value} (x uses y's design)",
+        box=box.SIMPLE_HEAD,
+        pad_edge=False,
+    )
+    for col in ("axis", "set", "Q diag, R", "K_p  K_v", "facets", "area", "LQR ms", "Ω ms"):
+        table.add_column(
+            col, justify="left" if col in ("ax", "set", "Q diag, R") else "right", no_wrap=True
+        )
+    for axis, d in designs.items():
+        for level in (GainLevel.HIGH, GainLevel.MEDIUM, GainLevel.LOW):
+            lv = d[level]
+            q = lv.weights.Q
+            table.add_row(
+                axis.value,
+                f"Ω_{level.value}",
+                f"{q[0, 0]:g}, {q[1, 1]:g}; {lv.weights.R[0, 0]:g}",
+                f"{lv.K[0]:.4f} {lv.K[1]:.4f}",
+                str(lv.omega.n_facets),
+                f"{lv.omega.area():.4f}",
+                f"{1e3 * lv.lqr_time_s:.1f}",
+                f"{1e3 * lv.set_time_s:.1f}",
+            )
+    console.print(table)
+    console.print(
+        "Ω_h: high gain (lqr, ic, eic; MPC uses its weights); Ω_m: eic; Ω_l: ic, eic. "
+        "Sets in error coordinates e = x - x̄; area in m·m/s."
+    )
+    for axis, d in designs.items():
+        source = "loaded from cache" if d.from_cache else "computed"
+        h, m, low = d.high.omega, d.medium.omega, d.low.omega
+        console.print(
+            f"{axis.value}: design {1e3 * d.total_time_s:.0f} ms when computed; this run "
+            f"{1e3 * wall[axis]:.0f} ms ({source}). Nesting: "
+            f"Ω_h ⊆ Ω_m {_subset_text(h, m)}, Ω_h ⊆ Ω_l {_subset_text(h, low)}, "
+            f"Ω_m ⊆ Ω_l {_subset_text(m, low)}."
+        )
+    console.print(f"cache: {cache_dir()}")
+    if plot is not None:
+        _plot(designs, plot, preset)
+        console.print(f"wrote {plot}")
+
+
+def _subset_text(inner, outer) -> str:
+    """'yes' or 'no (by …)': max over outer's rows of h_inner(f_i) - g_i (exact 2-D support)."""
+    excess = float((inner.support_many(outer.F) - outer.g).max())
+    return "yes" if excess <= 1e-9 else f"no (by {excess:.1e})"
+
+
+def _plot(designs, path: Path, preset: WeightPreset) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.patches import Polygon, Rectangle
+
+    from groundstation.control.model import GainLevel
+
+    fig, axes = plt.subplots(1, len(designs), figsize=(6.0 * len(designs), 5.0))
+    for ax, (axis, d) in zip(axes, designs.items(), strict=True):
+        pm, vm = (float(v) for v in d.model.x_max)
+        ax.add_patch(
+            Rectangle(
+                (-pm, -vm), 2 * pm, 2 * vm, fill=False, ls="--", lw=1.2, ec="k", label="state box"
+            )
+        )
+        for level in (GainLevel.LOW, GainLevel.MEDIUM, GainLevel.HIGH):
+            om = d[level].omega
+            ax.add_patch(
+                Polygon(
+                    om.vertices(),
+                    closed=True,
+                    fc=_COLOURS[level.value],
+                    ec="k",
+                    lw=0.8,
+                    alpha=0.75,
+                    label=f"Ω_{level.value} ({om.n_facets} facets)",
+                )
+            )
+        ax.set_xlim(-1.1 * pm, 1.1 * pm)
+        ax.set_ylim(-1.1 * vm, 1.1 * vm)
+        ax.set_xlabel("position error e_p [m]")
+        ax.set_ylabel("velocity error e_v [m/s]")
+        ax.set_title(f"axis {axis.value}")
+        ax.grid(True, lw=0.3)
+        ax.legend(loc="upper right", fontsize=8)
+    fig.suptitle(f"Invariant sets of IC/eIC, preset {preset.value} (error coordinates)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
