@@ -15,7 +15,10 @@ state ``x_a = states[i]`` they return ``κ_a(x_a, R_k^a)`` where
   ``ControlOutput.extra`` is not carried back.
 
 Workers use the ``spawn`` start method: the parent may run threads (the live
-progress display), which ``fork`` does not tolerate.
+progress display), which ``fork`` does not tolerate. (So a script that
+starts a pool needs the usual ``if __name__ == "__main__":`` guard.) Each
+worker is started with one BLAS/OpenMP thread: three workers each spinning
+up a multi-threaded BLAS on a 2-core machine would fight over the cores.
 """
 
 from __future__ import annotations
@@ -23,6 +26,7 @@ from __future__ import annotations
 import importlib
 import logging
 import multiprocessing as mp
+import os
 import struct
 import time
 from collections.abc import Callable, Mapping, Sequence
@@ -50,6 +54,11 @@ _REQUEST = struct.Struct("<qdd")  # k, p, v
 _REPLY = struct.Struct("<dBdBd")  # u, status index, c, branch index, solve_time_s
 _STATUSES = tuple(ControlStatus)
 _BRANCHES = tuple(EicBranch)
+_SINGLE_THREAD_ENV = {
+    "OPENBLAS_NUM_THREADS": "1",
+    "OMP_NUM_THREADS": "1",
+    "MKL_NUM_THREADS": "1",
+}
 _STOP = b"q"
 _RESET = b"r"
 
@@ -199,6 +208,8 @@ class AxisPool:
         ctx = mp.get_context("spawn")
         self._conns: list[Any] = []
         self._procs: list[Any] = []
+        saved = {k: os.environ.get(k) for k in _SINGLE_THREAD_ENV}
+        os.environ.update(_SINGLE_THREAD_ENV)  # inherited by the spawned workers only
         try:
             for axis in self.axes:
                 parent, child = ctx.Pipe(duplex=True)
@@ -219,12 +230,21 @@ class AxisPool:
                 child.close()
                 self._conns.append(parent)
                 self._procs.append(proc)
+            for k, v in saved.items():
+                if v is None:
+                    os.environ.pop(k, None)
+                else:
+                    os.environ[k] = v
+            saved = {}
             horizons = []
             deadline = time.monotonic() + start_timeout_s
             for axis, conn in zip(self.axes, self._conns, strict=True):
                 if not conn.poll(max(0.0, deadline - time.monotonic())):
                     raise DesignError(f"axis {axis.value} worker did not start in time")
-                tag, value = conn.recv()
+                try:
+                    tag, value = conn.recv()
+                except EOFError:
+                    tag, value = "error", "the worker process exited while starting"
                 if tag != "ready":
                     raise DesignError(f"axis {axis.value} worker failed: {value}")
                 horizons.append(int(value))
@@ -232,6 +252,12 @@ class AxisPool:
         except BaseException:
             self.close()
             raise
+        finally:
+            for k, v in saved.items():
+                if v is None:
+                    os.environ.pop(k, None)
+                else:
+                    os.environ[k] = v
 
     def step(self, states: NDArray[np.float64], k: int) -> tuple[ControlOutput, ...]:
         pack = _REQUEST.pack

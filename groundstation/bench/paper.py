@@ -115,6 +115,7 @@ class Isolation:
     question: str
     lp_method: str = "auto"
     duration_s: float | None = None  # [s] shorter than the table runs (slow reference solvers)
+    parallel: bool = False  # axis controllers in the process pool
 
 
 def isolation_runs(base: ControllerOptions) -> tuple[Isolation, ...]:
@@ -173,6 +174,23 @@ def isolation_runs(base: ControllerOptions) -> tuple[Isolation, ...]:
             "MPC N = 800 by the CVXPY + Clarabel reference formulation, first 3 s only "
             "(the constrained start included): per-step cost of a generic modelling layer.",
             duration_s=3.0,
+        ),
+        Isolation(
+            "eic-parallel",
+            "planar-0.6",
+            ControllerKind.EIC,
+            base,
+            "eIC with one worker process per axis (--parallel): pipe round trips vs serial.",
+            parallel=True,
+        ),
+        Isolation(
+            "mpc-parallel-3d",
+            "3d-0.6",
+            ControllerKind.MPC,
+            base,
+            "3D MPC (three N = 800 axes) in the process pool: does parallelism pay off on "
+            "the slowest controller?",
+            parallel=True,
         ),
     )
 
@@ -381,20 +399,22 @@ def table_three(bench: PaperBench, scenario: str) -> list[str]:
 
 def isolation_table(bench: PaperBench, options: ControllerOptions) -> list[str]:
     lines = [
-        "| run | question | s | J | ISE | E | infeasible steps | median [µs] | max [ms] |",
-        "|---|---|---:|---:|---:|---:|---:|---:|---:|",
+        "| run | question | s | J | ISE | E | infeasible steps | median [µs] | p99 [µs] "
+        "| max [ms] |",
+        "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
     for iso in isolation_runs(options):
         r = bench.isolations.get(iso.name)
         if r is None:
             err = bench.errors.get(f"isolation/{iso.name}", "not run")
-            lines.append(f"| {iso.name} | {iso.question} | – | – | – | – | – | – | {err} |")
+            lines.append(f"| {iso.name} | {iso.question} | – | – | – | – | – | – | – | {err} |")
             continue
         m = r.metrics
         lines.append(
             f"| {iso.name} | {iso.question} | {m.duration_s:g} | {m.J:.3f} | {m.ISE:.4f} | "
             f"{m.E:.2f} | "
-            f"{m.infeasible_steps} | {m.compute.median_ms * 1e3:.1f} | {m.compute.max_ms:.3f} |"
+            f"{m.infeasible_steps} | {m.compute.median_ms * 1e3:.1f} | "
+            f"{m.compute.p99_ms * 1e3:.1f} | {m.compute.max_ms:.3f} |"
         )
     return lines
 
@@ -705,7 +725,7 @@ def render_report(
         "by daqp (fast path: unconstrained optimum when feasible). The isolation runs "
         "`eic-highs`, `mpcmb-cvxpy` and `mpc-cvxpy-3s` measure generic solvers on this machine.",
         "",
-        "## Isolation runs (planar ω = 0.6)",
+        "## Isolation runs",
         "",
     ]
     lines += isolation_table(bench, options) + [""]
