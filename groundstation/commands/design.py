@@ -28,6 +28,14 @@ def design_command(
     no_cache: Annotated[
         bool, typer.Option("--no-cache", help="Recompute instead of loading the disk cache.")
     ] = False,
+    steps: Annotated[
+        int,
+        typer.Option(
+            help="Also time lqr/ic/eic (and their interpolation LPs, fast vs HiGHS) over this "
+            "many steps of the planar ω = 0.6 lemniscate on the linear model (0: skip).",
+            min=0,
+        ),
+    ] = 0,
 ) -> None:
     """Per axis and gain level: the LQR gain, the facets and area of its invariant set, times."""
     if plot is not None:
@@ -94,9 +102,118 @@ def design_command(
             f"Ω_m ⊆ Ω_l {_subset_text(m, low)}."
         )
     console.print(f"cache: {cache_dir()}")
+    if steps:
+        console.print(_timing_table(designs, steps, box))
     if plot is not None:
         _plot(designs, plot, preset)
         console.print(f"wrote {plot}")
+
+
+def _lemniscate(axis, n: int, omega: float = 0.6):
+    """Planar lemniscate of Gerono (DESIGN.md §5), zero velocity references (paper mode)."""
+    import numpy as np
+
+    t = np.arange(n) * 0.01
+    ref = np.zeros((n, 2))
+    ref[:, 0] = 1.8 * np.cos(omega * t) if axis.value == "y" else 0.75 * np.sin(2 * omega * t)
+    return ref
+
+
+def _timing_table(designs, steps: int, box):
+    """Per-step times of lqr/ic/eic and LP times, closed loop on x⁺ = A x + B u."""
+    import numpy as np
+    from rich.table import Table
+
+    from groundstation.control.controller import ControllerKind
+    from groundstation.control.eic import EicController
+    from groundstation.control.ic import IcController
+    from groundstation.control.interpolation import HighsInterpolation
+    from groundstation.control.lqr_tracker import LqrTracker
+
+    table = Table(
+        title=f"Step times over {steps} steps (lemniscate ω = 0.6, linear model) [µs]",
+        box=box.SIMPLE_HEAD,
+        pad_edge=False,
+    )
+    for col in (
+        "ax",
+        "ctrl",
+        "step med",
+        "step p99",
+        "step max",
+        "LP steps",
+        "LP med",
+        "LP max",
+        "HiGHS med",
+        "ratio",
+    ):
+        table.add_column(col, justify="left" if col in ("ax", "ctrl") else "right")
+    for axis, d in designs.items():
+        rows = d.options.horizon + 1
+        ref = _lemniscate(axis, steps + rows)
+        A, B = d.model.A, d.model.B.reshape(-1)
+        for kind, cls in (
+            (ControllerKind.LQR, LqrTracker),
+            (ControllerKind.IC, IcController),
+            (ControllerKind.EIC, EicController),
+        ):
+            ctrl = cls(d)
+            x = np.zeros(2)
+            times = np.empty(steps)
+            lp_calls = []
+            for k in range(steps):
+                window = ref[k : k + ctrl.horizon]
+                out = ctrl.step(x, window)
+                times[k] = out.solve_time_s
+                if out.branch.value in ("l-h", "m-h", "l-m"):
+                    lp_calls.append((out.branch.value, x.copy(), window[0].copy()))
+                x = A @ x + B * out.u
+            us = 1e6 * times
+            row = [
+                axis.value,
+                kind.value,
+                f"{np.median(us):.1f}",
+                f"{np.percentile(us, 99):.1f}",
+                f"{us.max():.1f}",
+            ]
+            if lp_calls:
+                fast_t, highs_t = _lp_times(ctrl, d, lp_calls, HighsInterpolation)
+                row += [
+                    str(len(lp_calls)),
+                    f"{np.median(fast_t):.1f}",
+                    f"{fast_t.max():.1f}",
+                    f"{np.median(highs_t):.1f}",
+                    f"{np.median(highs_t) / np.median(fast_t):.0f}×",
+                ]
+            else:
+                row += ["0", "", "", "", ""]
+            table.add_row(*row)
+    return table
+
+
+def _lp_times(ctrl, d, calls, highs_cls):
+    """Time the exact 2-D LP and a reused HiGHS model on the same (branch, x, x̄) calls."""
+    import time
+
+    import numpy as np
+
+    solvers = {}
+    if hasattr(ctrl, "_lp"):
+        solvers["l-h"] = (ctrl._lp, highs_cls(d.low.omega, d.high.omega), False)
+    else:
+        solvers["m-h"] = (ctrl._lp_mh, highs_cls(d.medium.omega, d.high.omega), True)
+        solvers["l-m"] = (ctrl._lp_lm, highs_cls(d.low.omega, d.medium.omega), False)
+    fast_t, highs_t = np.empty(len(calls)), np.empty(len(calls))
+    for j, (branch, x, xbar) in enumerate(calls):
+        fast, general, shift_a = solvers[branch]
+        xa = xbar if shift_a else None
+        t0 = time.perf_counter()
+        fast.solve(x, xa, xbar)
+        t1 = time.perf_counter()
+        general.solve(x, xa, xbar)
+        t2 = time.perf_counter()
+        fast_t[j], highs_t[j] = t1 - t0, t2 - t1
+    return 1e6 * fast_t, 1e6 * highs_t
 
 
 def _subset_text(inner, outer) -> str:

@@ -33,7 +33,11 @@ per solve only the equality rows' bounds and their ``c`` coefficients change.
 
 from __future__ import annotations
 
+import contextlib
 import logging
+import os
+import sys
+from collections.abc import Iterator
 from typing import NamedTuple, Protocol
 
 import numpy as np
@@ -93,7 +97,6 @@ class Exact2DInterpolation:
         # Same shift on both sets: d is constant, so 1/d is precomputed (0 on rows not bounding c).
         self._inv_d0 = np.where(pos0, 1.0 / np.where(pos0, self.d0, 1.0), 0.0)
         self._flat0 = np.flatnonzero(~pos0)  # rows that only need s_i ≤ 0
-        self._ratio = np.empty(N.shape[0])
         self.tangent = np.column_stack([-N[:, 1], N[:, 0]])  # (M, 2)
         self.a_face = [self._face(va, n, h) for n, h in zip(N, self.h_a, strict=True)]
         self.b_face = [self._face(vb, n, h) for n, h in zip(N, self.h_b, strict=True)]
@@ -132,7 +135,6 @@ class Exact2DInterpolation:
         if xbar_b is None:
             xbar_b = self._zero
         d = None
-        pos = None
         if xbar_a is xbar_b or (xbar_a is None and xbar_b is self._zero):
             s = N @ (x - xbar_b)
             s -= self.h_b
@@ -150,13 +152,12 @@ class Exact2DInterpolation:
             sd = self._M @ z
             m = N.shape[0]
             s, d = sd[:m], sd[m:]
-            pos = d > _D_EPS
-            ratio = self._ratio
-            ratio.fill(-np.inf)
-            np.divide(s, d, out=ratio, where=pos)
+            # Rows with d_i ≤ ε get ratio s_i/ε: ≤ 0 if s_i ≤ 0 (no bound), > 1 if s_i > 0
+            # (infeasible, as it must be); rows with d_i < 0 are upper bounds, checked below.
+            ratio = s / np.maximum(d, _D_EPS)
             i = int(ratio.argmax())
             c = float(ratio[i])
-            if pos.all():
+            if float(d.min()) > _D_EPS:
                 d = None  # every row bounds c from below: c* satisfies them all
         if c <= 0.0:
             c = 0.0
@@ -188,6 +189,25 @@ class Exact2DInterpolation:
         lo, hi = max(min(ta0, ta1), tb[0]), min(max(ta0, ta1), tb[1])
         mid = 0.5 * (lo + hi)
         return InterpolationResult(True, c, a0 + (mid - ta0) * t, bool(hi - lo <= 1e-12))
+
+
+@contextlib.contextmanager
+def _fd1_silenced() -> Iterator[None]:
+    """Send C-level writes to stdout (file descriptor 1) to /dev/null for the block."""
+    sys.stdout.flush()
+    try:
+        saved = os.dup(1)
+    except OSError:  # no usable fd 1 (embedded interpreter): nothing to silence
+        yield
+        return
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    try:
+        os.dup2(devnull, 1)
+        yield
+    finally:
+        os.dup2(saved, 1)
+        os.close(saved)
+        os.close(devnull)
 
 
 class HighsInterpolation:
@@ -230,7 +250,8 @@ class HighsInterpolation:
         lp.a_matrix_.start_ = np.array(starts, dtype=np.int32)
         lp.a_matrix_.index_ = np.array(index, dtype=np.int32)
         lp.a_matrix_.value_ = np.array(value, dtype=float)
-        h = highspy.Highs()
+        with _fd1_silenced():  # highspy prints a banner on construction
+            h = highspy.Highs()
         h.setOptionValue("output_flag", False)
         h.setOptionValue("presolve", "off")
         h.setOptionValue("primal_feasibility_tolerance", 1e-10)
