@@ -238,3 +238,9 @@ def test_reference_reports_infeasible(reference_y: AxisController) -> None:
     out = reference_y.step(np.array([1.95, 4.0]), lemniscate_window(Axis.Y, 0, 801))
     assert out.status is ControlStatus.INFEASIBLE
     assert abs(out.u) <= 5.0
+
+
+def test_window_rows_matches_the_controller(mpc_y: AxisController) -> None:
+    from groundstation.control.mpc import window_rows
+
+    assert window_rows(ControllerOptions()) == mpc_y.horizon == 801

@@ -211,3 +211,12 @@ def test_fast_path_agrees_with_cvxpy_clarabel(
             assert pf.cost == pytest.approx(pr.cost, rel=1e-7)
             stages.add(pf.stage)
     assert stages == {QpStage.UNCONSTRAINED, QpStage.INPUT_BOXES, QpStage.FULL}
+
+
+def test_window_rows_matches_the_controller(
+    controllers: dict[tuple[str, Axis], AxisController],
+) -> None:
+    from groundstation.control.mpcmb import window_rows
+
+    for (name, _), ctrl in controllers.items():
+        assert window_rows(VARIANTS[name]) == ctrl.horizon

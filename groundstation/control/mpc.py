@@ -60,6 +60,11 @@ def mpc_problem(model: AxisModel, options: ControllerOptions) -> StageProblem:
     )
 
 
+def window_rows(options: ControllerOptions) -> int:
+    """Rows of the reference window MPC reads: x̄_k … x̄_{k+N} (N + 1)."""
+    return int(options.horizon) + 1
+
+
 class Mpc(ExactBoxMpc):
     """MPC, N = options.horizon, on the fast exact path (``build_mpc``)."""
 

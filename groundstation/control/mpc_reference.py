@@ -92,8 +92,8 @@ class ReferenceMpc:
         self._m, self._x0, self._ref = m, x0, ref
         # Fallback law: the unconstrained u_0 = k_x x + k_r vec(x̄), from the condensed problem.
         cond = condense(problem)
-        self._kx = cond.Kx[0].copy()
-        self._kr = cond.Kr[0].copy()
+        kx, kr = cond.optimum_rows(np.array([0]))
+        self._kx, self._kr = kx[0], kr[0]
         self._warm = False
 
     def reset(self) -> None:

@@ -40,7 +40,7 @@ from groundstation.control.controller import (
     ControllerOptions,
     MpcmbWeighting,
 )
-from groundstation.control.model import AxisModel, GainLevel, weights
+from groundstation.control.model import Axis, AxisModel, GainLevel, axis_model, weights
 from groundstation.control.qp import (
     BoxQpSolver,
     DenseStateDelta,
@@ -112,6 +112,11 @@ def mpcmb_problem(model: AxisModel, options: ControllerOptions) -> StageProblem:
     )
 
 
+def window_rows(options: ControllerOptions) -> int:
+    """Rows of the reference window MPCMB reads: ``2 + Σ pattern · Ts2/Ts`` (802 by default)."""
+    return mpcmb_problem(axis_model(Axis.Y), options).window_rows
+
+
 class _AffineOptimum:
     """``(m*, X*) = L_x x_0 + L_r vec(x̄_0 … x̄_S)``, precomputed from the condensed problem."""
 
@@ -145,7 +150,7 @@ def build_mpcmb(model: AxisModel, options: ControllerOptions) -> AxisController:
     return Mpcmb(
         kind=ControllerKind.MPCMB,
         problem=problem,
-        unconstrained=_AffineOptimum(cond.Phi, cond.Gamma, cond.Kx, cond.Kr),
+        unconstrained=_AffineOptimum(cond.Phi, cond.Gamma, *cond.optimum_rows()),
         solver=solver,
         state_delta=DenseStateDelta(cond.state_rows),
     )

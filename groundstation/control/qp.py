@@ -138,13 +138,13 @@ class StageProblem:
 
 @dataclass(frozen=True)
 class Condensed:
-    """``X = Φ x_0 + Γ m`` and ``J = mᵀHm + 2fᵀm + c`` of a stage problem."""
+    """``X = Φ x_0 + Γ m`` and ``J = mᵀHm + 2fᵀm + c``, ``f = F_x x_0 - F_r vec(x̄_0 … x̄_S)``."""
 
     Phi: NDArray[np.float64] = field(repr=False)  # (S+1, 2, 2)
     Gamma: NDArray[np.float64] = field(repr=False)  # (S+1, 2, n_m)
     H: NDArray[np.float64] = field(repr=False)  # (n_m, n_m) symmetric positive definite
-    Kx: NDArray[np.float64] = field(repr=False)  # (n_m, 2) m* = Kx x_0 + Kr vec(x̄_0..x̄_S)
-    Kr: NDArray[np.float64] = field(repr=False)  # (n_m, 2(S+1))
+    Fx: NDArray[np.float64] = field(repr=False)  # (n_m, 2)
+    Fr: NDArray[np.float64] = field(repr=False)  # (n_m, 2(S+1))
 
     @property
     def state_rows(self) -> NDArray[np.float64]:
@@ -154,6 +154,22 @@ class Condensed:
     def condition_number(self) -> float:
         """cond₂(H)."""
         return float(np.linalg.cond(self.H))
+
+    def optimum_rows(
+        self, rows: NDArray[np.intp] | None = None
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """``(K_x, K_r)`` with ``m*[rows] = K_x x_0 + K_r vec(x̄_0 … x̄_S)`` (all rows if None)."""
+        n = self.H.shape[0]
+        try:
+            chol = scipy.linalg.cho_factor(self.H)
+        except np.linalg.LinAlgError as exc:
+            raise DesignError(f"the condensed MPC Hessian is not positive definite: {exc}") from exc
+        if rows is None:
+            return -scipy.linalg.cho_solve(chol, self.Fx), scipy.linalg.cho_solve(chol, self.Fr)
+        E = np.zeros((n, len(rows)))
+        E[rows, np.arange(len(rows))] = 1.0
+        Z = scipy.linalg.cho_solve(chol, E)  # columns of H⁻¹ (H symmetric)
+        return -Z.T @ self.Fx, Z.T @ self.Fr
 
 
 def condense(problem: StageProblem) -> Condensed:
@@ -173,17 +189,11 @@ def condense(problem: StageProblem) -> Condensed:
     T = problem.blocking
     H = G1.reshape(-1, n).T @ WG.reshape(-1, n) + problem.R * (T.T * problem.input_weight) @ T
     H = 0.5 * (H + H.T)
-    try:
-        chol = scipy.linalg.cho_factor(H)
-    except np.linalg.LinAlgError as exc:
-        raise DesignError(f"the condensed MPC Hessian is not positive definite: {exc}") from exc
-    # f = Σ_i Γ_iᵀ w_i Q (Φ_i x_0 - x̄_i) = Fx x_0 - Fr vec(x̄_1..x̄_S)
+    # f = Σ_i Γ_iᵀ w_i Q (Φ_i x_0 - x̄_i): ∂f/∂x_0 = Fx, ∂f/∂x̄_i = -(w_i Q Γ_i)ᵀ (i ≥ 1).
     Fx = WG.reshape(-1, n).T @ Phi[1:].reshape(-1, 2)  # (n, 2)
     Fr = np.zeros((n, S + 1, 2))
-    Fr[:, 1:, :] = np.transpose(WG, (2, 0, 1))  # ∂f/∂x̄_i = -(w_i Q Γ_i)ᵀ, sign applied below
-    Kx = -scipy.linalg.cho_solve(chol, Fx)
-    Kr = scipy.linalg.cho_solve(chol, Fr.reshape(n, -1))
-    return Condensed(Phi=Phi, Gamma=Gamma, H=H, Kx=Kx, Kr=Kr)
+    Fr[:, 1:, :] = np.transpose(WG, (2, 0, 1))
+    return Condensed(Phi=Phi, Gamma=Gamma, H=H, Fx=Fx, Fr=Fr.reshape(n, -1))
 
 
 @dataclass(frozen=True)
