@@ -35,7 +35,7 @@ from groundstation.control.polytope import Polytope
 
 logger = logging.getLogger(__name__)
 
-DESIGN_VERSION = "axis-design-1"
+DESIGN_VERSION = "axis-design-2"
 """Bump when anything computed here changes: it invalidates every cached design."""
 
 
@@ -117,6 +117,7 @@ def compute_level(model: AxisModel, w: Weights, level: GainLevel, horizon: int) 
     t1 = time.perf_counter()
     X = closed_loop_constraints(K=d.K, x_max=model.x_max, u_max=model.u_max)
     omega = max_positively_invariant_set(d.A_K, X)
+    omega.vertices()  # computed now so that the cached design carries them
     t2 = time.perf_counter()
     for arr in (L, Lsp):
         arr.setflags(write=False)

@@ -84,11 +84,9 @@ class Exact2DInterpolation:
         va, vb = outer.vertices(), inner.vertices()
         Fa, _ = normalise_rows(outer.F, outer.g)
         Fb, _ = normalise_rows(inner.F, inner.g)
-        normals = [*Fa]
-        for n in Fb:  # union of normals; parallel normals are merged
-            if not any(float(n @ m) > 1.0 - 1e-12 for m in normals):
-                normals.append(n)
-        N = np.ascontiguousarray(np.array(normals))
+        # Union of normals; a normal of B parallel to one of A is merged into it.
+        parallel = np.max(Fb @ Fa.T, axis=1) > 1.0 - 1e-12
+        N = np.ascontiguousarray(np.vstack([Fa, Fb[~parallel]]))
         self.N = N  # (M, 2) unit edge normals of both sets
         self.h_a = np.max(N @ va.T, axis=1)  # (M,) support of A
         self.h_b = np.max(N @ vb.T, axis=1)  # (M,) support of B

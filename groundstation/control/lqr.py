@@ -19,7 +19,6 @@ import logging
 from dataclasses import dataclass, field
 
 import numpy as np
-import scipy.linalg
 from numpy.typing import NDArray
 
 from groundstation.errors import DesignError
@@ -48,6 +47,8 @@ def lqr(
     A: NDArray[np.float64], B: NDArray[np.float64], Q: NDArray[np.float64], R: NDArray[np.float64]
 ) -> LqrDesign:
     """The DARE design (scipy.linalg.solve_discrete_are)."""
+    import scipy.linalg  # heavy import, needed only when designing
+
     try:
         P = scipy.linalg.solve_discrete_are(A, B, Q, R)
     except (np.linalg.LinAlgError, ValueError) as exc:

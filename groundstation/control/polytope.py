@@ -13,7 +13,6 @@ from functools import cached_property
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.optimize import linprog
 
 from groundstation.errors import DesignError
 
@@ -26,6 +25,8 @@ def _lp_max(
     a: NDArray[np.float64], F: NDArray[np.float64], g: NDArray[np.float64]
 ) -> tuple[float, NDArray[np.float64] | None]:
     """max aᵀx s.t. F x ≤ g; returns (value, argmax), value = +inf if unbounded, -inf if empty."""
+    from scipy.optimize import linprog  # heavy import, needed only when designing
+
     res = linprog(-a, A_ub=F, b_ub=g, bounds=[(None, None)] * F.shape[1], method="highs")
     if res.status == 0:
         return float(-res.fun), np.asarray(res.x)
