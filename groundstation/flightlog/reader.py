@@ -243,7 +243,7 @@ def _step(parts: dict[str, Any]) -> StepRecord | None:
                 c=a.c,
                 branch=EicBranch(a.branch),
                 solve_time_s=a.solve_time_s,
-                extra=dict(a.extra),
+                extra=dict(a.extra.items()) if a.extra else {},
             ),
         )
         for a in control.axes

@@ -42,7 +42,6 @@ from mcap.records import (
     Statistics,
     SummaryOffset,
 )
-from mcap.stream_reader import breakup_chunk
 
 from groundstation.errors import LogFileError
 
@@ -174,6 +173,73 @@ def _iter_records(data: bytes, scan: McapScan) -> Iterator[tuple[int, int, objec
         scan.good_until = pos
 
 
+_MESSAGE_HEAD = struct.Struct("<HIQQ")  # channel id, sequence, log time, publish time
+
+
+def _decompress(chunk: Chunk) -> bytes:
+    if chunk.compression == "":
+        return bytes(chunk.data)
+    if chunk.compression == "zstd":
+        import zstandard
+
+        return zstandard.ZstdDecompressor().decompress(
+            chunk.data, max_output_size=chunk.uncompressed_size
+        )
+    if chunk.compression == "lz4":
+        try:
+            import lz4.frame
+        except ImportError as exc:
+            raise ValueError("lz4-compressed chunk, and the lz4 package is not installed") from exc
+        return lz4.frame.decompress(chunk.data)
+    raise ValueError(f"unknown chunk compression {chunk.compression!r}")
+
+
+def chunk_records(chunk: Chunk) -> list[object]:
+    """Schema, Channel and Message records of a chunk, after checking its size and CRC.
+
+    Messages (almost all records) are unpacked with one ``struct`` call each rather
+    than field by field: this is most of the time of reading a log.
+    """
+    data = _decompress(chunk)
+    if len(data) != chunk.uncompressed_size:
+        raise ValueError(
+            f"decompressed to {len(data)} bytes, the chunk says {chunk.uncompressed_size}"
+        )
+    if chunk.uncompressed_crc != 0 and zlib.crc32(data) != chunk.uncompressed_crc:
+        raise ValueError(
+            f"CRC mismatch (recorded {chunk.uncompressed_crc:#010x}, "
+            f"computed {zlib.crc32(data):#010x})"
+        )
+    out: list[object] = []
+    pos, n = 0, len(data)
+    message = Opcode.MESSAGE
+    while pos < n:
+        if n - pos < _PREFIX.size:
+            raise ValueError(f"record prefix cut off at byte {pos} of the chunk")
+        opcode, length = _PREFIX.unpack_from(data, pos)
+        body = pos + _PREFIX.size
+        end = body + length
+        if end > n:
+            raise ValueError(f"record at byte {pos} of the chunk runs past its end")
+        if opcode == message:
+            if length < _MESSAGE_HEAD.size:
+                raise ValueError(f"message record at byte {pos} of the chunk is too short")
+            cid, seq, log_time, publish_time = _MESSAGE_HEAD.unpack_from(data, body)
+            out.append(
+                Message(
+                    channel_id=cid,
+                    log_time=log_time,
+                    data=data[body + _MESSAGE_HEAD.size : end],
+                    publish_time=publish_time,
+                    sequence=seq,
+                )
+            )
+        elif opcode in (Opcode.SCHEMA, Opcode.CHANNEL):
+            out.append(_PARSERS[opcode](ReadDataStream(io.BytesIO(data[body:end])), length))
+        pos = end
+    return out
+
+
 def _opcode_name(opcode: int) -> str:
     try:
         return Opcode(opcode).name.lower()
@@ -205,7 +271,7 @@ def scan_mcap(source: str | Path | IO[bytes] | bytes, *, name: str = "log") -> M
             return scan
         if isinstance(record, Chunk):
             try:
-                inner = breakup_chunk(record, validate_crc=True)
+                inner = chunk_records(record)
             except Exception as exc:
                 # The record framing is intact, so the scan can go on past this chunk.
                 scan.bad_chunks.append(f"chunk at byte {offset} is damaged and skipped: {exc}")
