@@ -374,6 +374,12 @@ def lab_mission(
     )
 
 
+HOVER_PLANAR = (0.0, 1.0, 1.5)
+"""[m, world] the ``hover`` point of the planar model (a 1 m, 0.25 m step from the origin)."""
+HOVER_3D = (1.0, 0.5, 1.5)
+"""[m, world] the ``hover`` point of the 3D model."""
+
+
 def named_trajectory(
     kind: TrajectoryKind | str,
     *,
@@ -382,8 +388,8 @@ def named_trajectory(
     model: str,
     velocity_reference: VelocityReference | str = VelocityReference.ZERO,
 ) -> Trajectory:
-    """The CLI's ``--trajectory`` values. ``hover`` holds the lemniscate's start point
-    (``y = 1.8`` planar, ``x = 1.8`` 3D, height 1.25 m), so a run from the origin is a step."""
+    """The CLI's ``--trajectory`` values. ``hover`` holds ``HOVER_PLANAR`` / ``HOVER_3D``,
+    so a run from the origin is a step response."""
     try:
         k = TrajectoryKind(kind)
     except ValueError:
@@ -400,7 +406,7 @@ def named_trajectory(
             omega=omega, duration=duration, model=model, velocity_reference=velocity_reference
         )
     if k is TrajectoryKind.HOVER:
-        start = (0.0, 1.8, Z_ORIGIN_HEIGHT) if model == "planar" else (1.8, 0.0, Z_ORIGIN_HEIGHT)
+        start = HOVER_PLANAR if model == "planar" else HOVER_3D
         return hover(
             position=start, duration=duration, model=model, velocity_reference=velocity_reference
         )

@@ -24,8 +24,8 @@ def test_hover_step_from_origin_converges_inside_constraints() -> None:
     )
     assert res.steps == 600
     assert res.state[0, 0, 0] == 0.0  # starts at the origin
-    assert abs(res.state[-1, 0, 0] - 1.8) < 0.01  # y reached the hover point
-    assert abs(res.state[-1, 1, 0]) < 0.01  # z held at 1.25 m
+    assert abs(res.state[-1, 0, 0] - 1.0) < 0.01  # y reached the hover point
+    assert abs(res.state[-1, 1, 0] - 0.25) < 0.01  # height 1.5 m = axis z 0.25
     assert np.all(np.abs(res.u) <= 5.0)
     assert res.metrics.constraint_violations == 0
     assert np.all(np.abs(res.command[:, 0]) <= np.radians(30) + 1e-12)
