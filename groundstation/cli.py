@@ -25,6 +25,10 @@ from groundstation.commands.bench import bench_app  # noqa: E402
 
 app.add_typer(bench_app, name="bench")
 
+from groundstation.commands.bench_speed import bench_speed_command  # noqa: E402
+
+bench_app.command("speed")(bench_speed_command)
+
 from groundstation.commands.logs import logs_app  # noqa: E402
 
 app.add_typer(logs_app, name="logs")
