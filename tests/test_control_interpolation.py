@@ -7,26 +7,29 @@ from functools import cache
 import numpy as np
 import pytest
 
+from groundstation.control.controller import ControllerOptions
 from groundstation.control.design import AxisDesign, design_axis
 from groundstation.control.interpolation import (
     Exact2DInterpolation,
     HighsInterpolation,
     interpolation_solver,
 )
-from groundstation.control.model import Axis
+from groundstation.control.model import Axis, WeightPreset
 from groundstation.control.polytope import Polytope
 
 TOL = 1e-8
 
 
 @cache
-def design(axis: Axis) -> AxisDesign:
-    return design_axis(axis, use_cache=False)
+def design(axis: Axis, preset: WeightPreset = WeightPreset.AS_FLOWN) -> AxisDesign:
+    return design_axis(axis, ControllerOptions(preset=preset), use_cache=False)
 
 
-def pairs(axis: Axis) -> dict[str, tuple[Polytope, Polytope, bool, bool]]:
+def pairs(
+    axis: Axis, preset: WeightPreset = WeightPreset.AS_FLOWN
+) -> dict[str, tuple[Polytope, Polytope, bool, bool]]:
     """name -> (outer A, inner B, A shifted by x̄, B shifted by x̄) as IC and eIC use them."""
-    d = design(axis)
+    d = design(axis, preset)
     return {
         "ic l-h": (d.low.omega, d.high.omega, False, True),
         "eic m-h": (d.medium.omega, d.high.omega, True, True),
@@ -52,13 +55,13 @@ def check_certificate(
     assert np.all(B.F @ (x - r) <= (1.0 - c) * (B.g + B.F @ xb) + TOL)
 
 
-@pytest.mark.parametrize(("axis", "name"), CASES)
-def test_exact_2d_solver_agrees_with_highs(axis: Axis, name: str) -> None:
-    A, B, shift_a, shift_b = pairs(axis)[name]
+def agree_with_highs(
+    A: Polytope, B: Polytope, shift_a: bool, shift_b: bool, axis: Axis, seed: int, n: int
+) -> None:
     fast, general = Exact2DInterpolation(A, B), HighsInterpolation(A, B)
-    rng = np.random.default_rng(1000 + CASES.index((axis, name)))
+    rng = np.random.default_rng(seed)
     feasible = unique = 0
-    for _ in range(1200):
+    for _ in range(n):
         x, xbar = random_problem(rng, axis)
         xa = xbar if shift_a else None
         xb = xbar if shift_b else None
@@ -77,8 +80,44 @@ def test_exact_2d_solver_agrees_with_highs(axis: Axis, name: str) -> None:
             unique += 1
             assert np.max(np.abs(a.r - b.r)) <= TOL
     # The sample exercises both the interpolating and the infeasible cases.
-    assert 100 < feasible < 1200
+    assert 50 < feasible < n
     assert unique > 0
+
+
+@pytest.mark.parametrize(("axis", "name"), CASES)
+def test_exact_2d_solver_agrees_with_highs(axis: Axis, name: str) -> None:
+    A, B, shift_a, shift_b = pairs(axis)[name]
+    agree_with_highs(A, B, shift_a, shift_b, axis, 1000 + CASES.index((axis, name)), 1200)
+
+
+@pytest.mark.parametrize(("axis", "name"), CASES)
+def test_exact_2d_solver_agrees_with_highs_when_inner_is_not_inside_outer(
+    axis: Axis, name: str
+) -> None:
+    """The printed preset: Ω_h ⊄ Ω_l, so some rows bound c from above even unshifted."""
+    A, B, shift_a, shift_b = pairs(axis, WeightPreset.PRINTED)[name]
+    agree_with_highs(A, B, shift_a, shift_b, axis, 2000 + CASES.index((axis, name)), 300)
+
+
+def test_exact_2d_solver_agrees_with_highs_for_different_shifts() -> None:
+    """x̄_A ≠ x̄_B, both non-zero (the general stacked path)."""
+    d = design(Axis.Y)
+    A, B = d.low.omega, d.high.omega
+    fast, general = Exact2DInterpolation(A, B), HighsInterpolation(A, B)
+    rng = np.random.default_rng(3000)
+    feasible = 0
+    for _ in range(1000):
+        x, xb = random_problem(rng, Axis.Y)
+        xa = 0.2 * rng.uniform(-1.0, 1.0, 2)
+        a, b = fast.solve(x, xa, xb), general.solve(x, xa, xb)
+        assert a.feasible == b.feasible
+        if a.feasible:
+            feasible += 1
+            assert abs(a.c - b.c) <= TOL
+            check_certificate(A, B, x, xa, xb, a.c, a.r)
+            if a.unique:
+                assert np.max(np.abs(a.r - b.r)) <= TOL
+    assert feasible > 100
 
 
 @pytest.mark.parametrize(("axis", "name"), CASES)
@@ -149,3 +188,30 @@ def test_solver_selection() -> None:
     )
     with pytest.raises(ValueError, match="unknown interpolation method"):
         interpolation_solver(d.low.omega, d.high.omega, method="simplex")
+
+
+def test_exact_2d_solver_agrees_with_highs_for_overlapping_random_polygons() -> None:
+    """B sticks out of A: rows with d_i < 0 bound c from above, on the same-shift path too."""
+    from scipy.spatial import ConvexHull
+
+    rng = np.random.default_rng(4000)
+    checked = 0
+    for _ in range(6):
+        pa = rng.normal(size=(25, 2)) * [2.0, 1.0]
+        pb = rng.normal(size=(25, 2)) * [0.5, 1.5] + [0.3, 0.0]
+        A = Polytope.from_vertices_2d(pa[ConvexHull(pa).vertices])
+        B = Polytope.from_vertices_2d(pb[ConvexHull(pb).vertices])
+        assert not B.is_subset_of(A)
+        fast, general = Exact2DInterpolation(A, B), HighsInterpolation(A, B)
+        for _ in range(200):
+            x = rng.normal(size=2) * 1.5
+            xbar = rng.normal(size=2) * 0.3
+            for xa in (xbar, None):
+                a, b = fast.solve(x, xa, xbar), general.solve(x, xa, xbar)
+                assert a.feasible == b.feasible
+                if a.feasible:
+                    checked += 1
+                    assert abs(a.c - b.c) <= TOL
+                    za = np.zeros(2) if xa is None else xa
+                    check_certificate(A, B, x, za, xbar, a.c, a.r)
+    assert checked > 200

@@ -94,7 +94,8 @@ class Exact2DInterpolation:
         pos0 = self.d0 > _D_EPS
         # Same shift on both sets: d is constant, so 1/d is precomputed (0 on rows not bounding c).
         self._inv_d0 = np.where(pos0, 1.0 / np.where(pos0, self.d0, 1.0), 0.0)
-        self._flat0 = np.flatnonzero(~pos0)  # rows that only need s_i ≤ 0
+        self._flat0 = np.flatnonzero(~pos0)  # rows that bound c from above (or not at all)
+        self._d0_flat = self.d0[self._flat0]
         self.tangent = np.column_stack([-N[:, 1], N[:, 0]])  # (M, 2)
         self.a_face = [self._face(va, n, h) for n, h in zip(N, self.h_a, strict=True)]
         self.b_face = [self._face(vb, n, h) for n, h in zip(N, self.h_b, strict=True)]
@@ -139,8 +140,11 @@ class Exact2DInterpolation:
             ratio = s * self._inv_d0
             i = int(ratio.argmax())
             c = float(ratio[i])
-            if self._flat0.size and float(s[self._flat0].max()) > _FEAS_TOL:
-                return _INFEASIBLE_2D
+            if self._flat0.size:
+                # Rows with d_i ≤ 0 (B pokes out of A there) need s_i ≤ c d_i.
+                cc = min(max(c, 0.0), 1.0)
+                if float((s[self._flat0] - cc * self._d0_flat).max()) > _FEAS_TOL:
+                    return _INFEASIBLE_2D
         else:
             # [s; d] = M [x; x̄_B; x̄_A; 1] in one product.
             z = self._z
