@@ -111,6 +111,8 @@ class Exact2DInterpolation:
         M[m:, 6] = self.d0
         self._M = M
         self._z = np.array([0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0])
+        self._M5 = np.ascontiguousarray(M[:, [0, 1, 2, 3, 6]])
+        self._z5 = np.array([0.0, 0.0, 0.0, 0.0, 1.0])
 
     @staticmethod
     def _face(v: NDArray[np.float64], n: NDArray[np.float64], h: float) -> NDArray[np.float64]:
@@ -146,12 +148,18 @@ class Exact2DInterpolation:
                 if float((s[self._flat0] - cc * self._d0_flat).max()) > _FEAS_TOL:
                     return _INFEASIBLE_2D
         else:
-            # [s; d] = M [x; x̄_B; x̄_A; 1] in one product.
-            z = self._z
-            z[0:2] = x
-            z[2:4] = xbar_b
-            z[4:6] = self._zero if xbar_a is None else xbar_a
-            sd = self._M @ z
+            # [s; d] = M [x; x̄_B; x̄_A; 1] in one product (x̄_A columns dropped if unshifted).
+            if xbar_a is None:
+                z = self._z5
+                z[0:2] = x
+                z[2:4] = xbar_b
+                sd = self._M5 @ z
+            else:
+                z = self._z
+                z[0:2] = x
+                z[2:4] = xbar_b
+                z[4:6] = xbar_a
+                sd = self._M @ z
             m = N.shape[0]
             s, d = sd[:m], sd[m:]
             # Rows with d_i ≤ ε get ratio s_i/ε: ≤ 0 if s_i ≤ 0 (no bound), > 1 if s_i > 0
@@ -173,10 +181,11 @@ class Exact2DInterpolation:
             return InterpolationResult(True, 0.0, np.zeros(2), True)
         if c == 1.0:
             return InterpolationResult(True, 1.0, np.array(x, dtype=float), True)
-        xa = self._zero if xbar_a is None else xbar_a
         fa = self.a_face[i]
         if fa.shape[0] == 1:
-            return InterpolationResult(True, c, c * (fa[0] + xa), True)
+            r = c * fa[0] if xbar_a is None else c * (fa[0] + xbar_a)
+            return InterpolationResult(True, c, r, True)
+        xa = self._zero if xbar_a is None else xbar_a
         fb = self.b_face[i]
         if fb.shape[0] == 1:
             return InterpolationResult(True, c, x - (1.0 - c) * (fb[0] + xbar_b), True)
