@@ -121,10 +121,11 @@ def test_exact_2d_solver_agrees_with_highs_for_different_shifts() -> None:
 
 
 @pytest.mark.parametrize(("axis", "name"), CASES)
-def test_c_is_zero_exactly_inside_the_inner_set(axis: Axis, name: str) -> None:
+def test_c_is_zero_exactly_inside_the_inner_set_and_positive_outside(axis: Axis, name: str) -> None:
     A, B, shift_a, shift_b = pairs(axis)[name]
     fast = Exact2DInterpolation(A, B)
     rng = np.random.default_rng(11)
+    checked = 0
     for _ in range(300):
         _, xbar = random_problem(rng, axis)
         v = B.vertices()
@@ -133,6 +134,13 @@ def test_c_is_zero_exactly_inside_the_inner_set(axis: Axis, name: str) -> None:
         res = fast.solve(x, xbar if shift_a else None, xbar)
         if A.shift(xbar if shift_a else np.zeros(2)).contains(x):
             assert res.feasible and res.c <= 1e-9
+            checked += 1
+        # Just outside x̄ + B (beyond a vertex, away from the centre): c > 0 if feasible.
+        y = xbar + 1.01 * v[rng.integers(len(v))]
+        out = fast.solve(y, xbar if shift_a else None, xbar)
+        assert not B.shift(xbar).contains(y)
+        assert not out.feasible or out.c > 0.0
+    assert checked > 100
 
 
 def test_c_is_one_on_the_outer_boundary_far_from_the_inner_set() -> None:
