@@ -91,3 +91,19 @@ def test_factory_builds_protocol_controllers(
     nxt = ControllerOptions(preview_window=PreviewWindow.NEXT)
     assert window_rows(kind, nxt) == 801
     assert make_axis_controller(kind, Axis.Y, nxt).horizon == 801
+
+
+def test_non_positive_horizon_is_a_user_error() -> None:
+    from groundstation.errors import UserInputError
+
+    with pytest.raises(UserInputError, match="horizon 0"):
+        design_axis(Axis.Y, ControllerOptions(horizon=0), use_cache=False)
+
+
+def test_short_horizon_design_and_controller(tmp_path: Path) -> None:
+    opts = ControllerOptions(horizon=50)
+    d = design_axis(Axis.Y, opts, directory=tmp_path)
+    assert d.high.preview.shape == (50, 2)
+    # The sets do not depend on the horizon.
+    full = design_axis(Axis.Y, directory=tmp_path)
+    assert np.array_equal(d.low.omega.F, full.low.omega.F)

@@ -32,6 +32,7 @@ from groundstation.control.invariant import closed_loop_constraints, max_positiv
 from groundstation.control.lqr import LqrDesign, lqr, preview_gains, setpoint_gain
 from groundstation.control.model import Axis, AxisModel, GainLevel, Weights, axis_model, weights
 from groundstation.control.polytope import Polytope
+from groundstation.errors import UserInputError
 
 logger = logging.getLogger(__name__)
 
@@ -165,6 +166,11 @@ def design_axis(
     A cache file that cannot be read is recomputed and overwritten (logged).
     """
     opts = options if options is not None else ControllerOptions()
+    if int(opts.horizon) < 1:
+        raise UserInputError(
+            f"controller horizon {opts.horizon} is not a positive number of samples; "
+            "use e.g. 800 (8 s at Ts = 0.01 s)"
+        )
     m = model if model is not None else axis_model(axis)
     key = design_key(m, opts)
     if not use_cache:
