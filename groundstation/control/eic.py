@@ -76,13 +76,13 @@ class EicController:
         xbar = window[0]
         u_max = self._u_max
         e = x - xbar
-        if np.all(self._Fh @ e <= self._gh):
+        if (self._Fh @ e <= self._gh).all():
             u = p_h - self._kh0 * x0 - self._kh1 * x1
             u = min(max(u, -u_max), u_max)
             return ControlOutput(u, ControlStatus.OK, 0.0, EicBranch.HIGH, time.perf_counter() - t0)
         xb0, xb1 = float(xbar[0]), float(xbar[1])
         sp_m = float(self._sp_m[0]) * xb0 + float(self._sp_m[1]) * xb1
-        if np.all(self._Fm @ e <= self._gm):
+        if (self._Fm @ e <= self._gm).all():
             res = self._lp_mh.solve(x, xbar, xbar)
             if res.feasible:
                 c = res.c

@@ -68,7 +68,7 @@ class IcController:
         x0, x1 = float(x[0]), float(x[1])
         xbar = window[0]
         u_max = self._u_max
-        if np.all(self._Fh @ (x - xbar) <= self._gh):
+        if (self._Fh @ (x - xbar) <= self._gh).all():
             u = p_h - self._kh0 * x0 - self._kh1 * x1
             u = min(max(u, -u_max), u_max)
             return ControlOutput(u, ControlStatus.OK, 0.0, EicBranch.HIGH, time.perf_counter() - t0)
