@@ -16,6 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from groundstation.flight.clock import Clock
 from groundstation.records import Command
 
 
@@ -51,6 +52,7 @@ class Driver(ABC):
     """What the loop needs from a vehicle link."""
 
     uri: str
+    clock: Clock  # the flight clock; may change at connect (a simulated device's own clock)
 
     @abstractmethod
     def connect(self, timeout_s: float) -> None:

@@ -12,10 +12,12 @@ cflib / firmware facts (cflib 0.1.34, crazyflie-firmware, CRTP.md):
   angles as its legacy attitude (pitch inverted: ``attitude.pitch = -θ``) and
   inverts the yaw rate (``attitudeRate.yaw = -yawrate``). Hence the cflib
   arguments are ``roll = deg(φ)``, ``pitch = deg(θ)``, ``yawrate = -deg(ψ̇)``.
-- ``send_zdistance_setpoint(roll, pitch, yawrate, z)`` packs the values
-  unchanged; the firmware's z-distance decoder stores ``attitude.pitch =
-  pitch`` (legacy, inverted) and ``attitudeRate.yaw = -yawrate``. Hence
-  ``roll = deg(φ)``, ``pitch = -deg(θ)``, ``yawrate = -deg(ψ̇)``, ``z`` in metres.
+- ``send_zdistance_setpoint(roll, pitch, yawrate, z)`` (protocol > 8: generic
+  setpoint type 9, ``TYPE_ZDISTANCE``) packs the values unchanged; the
+  firmware's z-distance decoder stores ``attitude.pitch = pitch`` (legacy,
+  inverted) and the yaw rate as it is (the legacy type 2 inverted it, which
+  is why cflib negates it only for protocol ≤ 8). Hence ``roll = deg(φ)``,
+  ``pitch = -deg(θ)``, ``yawrate = +deg(ψ̇)``, ``z`` in metres.
 - Thrust: the RPYT ``thrust`` is the base motor command in PWM counts
   (0…65535; the firmware treats < 1000 as 0 and caps at 60000). With no
   torque every motor gets that PWM, so a collective thrust F_T [N] maps to
@@ -93,7 +95,7 @@ class SetpointArgs:
     mode: CommandMode
     roll_deg: float  # cflib roll [deg]
     pitch_deg: float  # cflib pitch [deg] (sign as that call expects, see module doc)
-    yawrate_deg_s: float  # cflib yaw rate [deg/s] (inverted, see module doc)
+    yawrate_deg_s: float  # cflib yaw rate [deg/s] (sign per call, see module doc)
     thrust: int  # RPYT thrust [PWM counts] (THRUST mode; 0 otherwise)
     z_m: float  # z-distance height [m] (ZDISTANCE mode; 0 otherwise)
 
@@ -101,13 +103,12 @@ class SetpointArgs:
 def setpoint_args(command: Command) -> SetpointArgs:
     """Convert a :class:`Command` (SI, right-handed) into cflib setpoint arguments."""
     roll = math.degrees(command.roll)
-    yawrate = -math.degrees(command.yaw_rate)
     if command.mode is CommandMode.THRUST:
         return SetpointArgs(
             mode=command.mode,
             roll_deg=roll,
             pitch_deg=math.degrees(command.pitch),
-            yawrate_deg_s=yawrate,
+            yawrate_deg_s=-math.degrees(command.yaw_rate),
             thrust=thrust_command_from_newtons(command.thrust),
             z_m=0.0,
         )
@@ -117,7 +118,7 @@ def setpoint_args(command: Command) -> SetpointArgs:
         mode=command.mode,
         roll_deg=roll,
         pitch_deg=-math.degrees(command.pitch),
-        yawrate_deg_s=yawrate,
+        yawrate_deg_s=math.degrees(command.yaw_rate),
         thrust=0,
         z_m=float(command.z),
     )

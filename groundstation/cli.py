@@ -43,6 +43,18 @@ app.command("replay")(replay)
 
 import groundstation.commands.bench_paper  # noqa: E402, F401  (registers `bench paper`)
 
+from groundstation.commands.fly import fly_command  # noqa: E402
+
+app.command("fly")(fly_command)
+
+from groundstation.commands.missions import missions_app  # noqa: E402
+
+app.add_typer(missions_app, name="missions")
+
 from groundstation.commands.design import design_command  # noqa: E402
 
 app.command("design")(design_command)
+
+from groundstation.commands.sim_cf import sim_cf_command  # noqa: E402
+
+app.command("sim-cf")(sim_cf_command)

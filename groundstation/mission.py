@@ -104,14 +104,15 @@ class Geofence:
         p = np.asarray(p, dtype=float)
         return bool(np.all(p >= self.lo + margin) and np.all(p <= self.hi - margin))
 
-    def violation(self, p: NDArray[np.float64]) -> str:
-        """A short text naming the axis and side a point p is outside of ('' if inside)."""
+    def violation(self, p: NDArray[np.float64], margin: float = 0.0) -> str:
+        """Which axis and side p is outside of, for the box shrunk by margin ('' inside)."""
         parts = []
+        lo, hi = self.lo + margin, self.hi - margin
         for i, name in enumerate(AXES):
-            if p[i] < self.lo[i]:
-                parts.append(f"{name} = {p[i]:.3f} m < {self.lo[i]:.3f} m")
-            elif p[i] > self.hi[i]:
-                parts.append(f"{name} = {p[i]:.3f} m > {self.hi[i]:.3f} m")
+            if p[i] < lo[i]:
+                parts.append(f"{name} = {p[i]:.3f} m < {lo[i]:.3f} m")
+            elif p[i] > hi[i]:
+                parts.append(f"{name} = {p[i]:.3f} m > {hi[i]:.3f} m")
         return ", ".join(parts)
 
 
@@ -296,7 +297,8 @@ def _vec3(data: dict[str, Any], key: str, where: str, default: Any = None) -> ND
     )
     if not ok:
         raise MissionError(
-            f"mission field '{name}' = {value!r}: expected [x, y, z], three finite numbers in metres"
+            f"mission field '{name}' = {value!r}: expected [x, y, z], "
+            "three finite numbers in metres"
         )
     return np.array(value, dtype=float)
 
@@ -548,7 +550,8 @@ def check_mission(mission: Mission) -> None:
         raise MissionError(
             f"mission field 'trajectory': at t = {times[k]:.2f} s the reference "
             f"{np.round(pos[k], 3).tolist()} m is outside the geofence shrunk by "
-            f"failsafe.geofence_margin_m = {margin} m ({fence.violation(pos[k]) or 'within margin'}); "
+            f"failsafe.geofence_margin_m = {margin} m "
+            f"({fence.violation(pos[k], margin)}); "
             "move or shrink the trajectory, or enlarge [geofence]"
         )
     # The controllers' state boxes (DESIGN.md §2): |x|, |y| ≤ 2 m, 0 ≤ height ≤ 2.5 m.

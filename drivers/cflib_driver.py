@@ -1,0 +1,340 @@
+"""The Driver over cflib, for any URI cflib accepts: radio://, udp://, mock://.
+
+- connect: ``Crazyflie.open_link`` is asynchronous and has no timeout; we
+  wait for ``fully_connected`` (TOCs and parameters downloaded) on a wall
+  clock bounded by ``timeout_s`` and close the link if it does not come.
+- pose: two log blocks at 10 ms, ``stateEstimate.{x,y,z,vx,vy,vz}`` (24 bytes)
+  and ``stateEstimate.{qx,qy,qz,qw}`` + ``pm.vbat`` (20 bytes); each pose
+  block callback makes a new :class:`PoseSample` with the latest quaternion,
+  stamped on the flight clock when it arrived. Callbacks run on cflib's one
+  incoming-packet thread, so they only copy numbers.
+- setpoints: drivers/conventions.py converts SI commands to cflib's
+  arguments; ``send_setpoint`` or ``send_zdistance_setpoint`` sends them.
+- preflight: ``kalman.resetEstimation`` 1 → 0, then wait (on the flight
+  clock, so a lock-step simulation advances) until the last ten
+  ``kalman.varP{X,Y,Z}`` samples each vary by less than 0.001 (cflib's
+  ``reset_estimator`` criterion).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import threading
+import time
+from collections import deque
+from urllib.parse import urlsplit
+
+import numpy as np
+
+from drivers.base import Driver, LinkLostError, PoseSample, PreflightInfo
+from drivers.conventions import setpoint_args
+from groundstation.errors import ConnectTimeoutError, FlightError
+from groundstation.flight.clock import Clock, MonotonicClock
+from groundstation.records import Command, CommandMode
+
+logger = logging.getLogger(__name__)
+
+_drivers_lock = threading.Lock()
+_drivers_ready = False
+
+POSE_PERIOD_MS = 10
+STATUS_PERIOD_MS = 100
+VARIANCE_THRESHOLD = 0.001  # cflib.utils.reset_estimator
+
+
+def init_cflib_drivers(uri: str) -> None:
+    """``cflib.crtp.init_drivers()`` once per process (it appends on every call), plus mock://."""
+    global _drivers_ready
+    import cflib.crtp
+
+    with _drivers_lock:
+        if not _drivers_ready:
+            cflib.crtp.init_drivers()
+            _drivers_ready = True
+    if uri.startswith("mock://"):
+        from drivers.mock import register_mock_driver
+
+        register_mock_driver()
+
+
+class CflibDriver(Driver):
+    """A Crazyflie reached through cflib."""
+
+    def __init__(self, uri: str, clock: Clock | None = None) -> None:
+        self.uri = uri
+        self.clock: Clock = clock or MonotonicClock()
+        self._fixed_clock = clock is not None
+        self._cf = None
+        self._lock = threading.Lock()
+        self._pose: PoseSample | None = None
+        self._quat = np.array([0.0, 0.0, 0.0, 1.0])
+        self._vbat = math.nan
+        self._lighthouse_status = -1
+        self._variances: deque[tuple[float, float, float]] = deque(maxlen=10)
+        self._seq = 0
+        self._lost: str | None = None
+        self._connected = threading.Event()
+        self._failed: str | None = None
+        self._blocks: list = []
+        self._closed = False
+
+    # -- cflib callbacks (incoming-packet thread: copy numbers only) ----------------------
+    def _on_pose(self, timestamp, data, logconf) -> None:
+        t = self.clock.now()
+        p = np.array(
+            [data["stateEstimate.x"], data["stateEstimate.y"], data["stateEstimate.z"]], dtype=float
+        )
+        v = np.array(
+            [data["stateEstimate.vx"], data["stateEstimate.vy"], data["stateEstimate.vz"]],
+            dtype=float,
+        )
+        with self._lock:
+            self._seq += 1
+            self._pose = PoseSample(
+                t=t, position=p, velocity=v, quaternion=self._quat.copy(), seq=self._seq
+            )
+
+    def _on_attitude(self, timestamp, data, logconf) -> None:
+        q = np.array(
+            [
+                data["stateEstimate.qx"],
+                data["stateEstimate.qy"],
+                data["stateEstimate.qz"],
+                data["stateEstimate.qw"],
+            ],
+            dtype=float,
+        )
+        with self._lock:
+            self._quat = q
+            if "pm.vbat" in data:
+                self._vbat = float(data["pm.vbat"])
+
+    def _on_status(self, timestamp, data, logconf) -> None:
+        with self._lock:
+            if "pm.vbat" in data:
+                self._vbat = float(data["pm.vbat"])
+            if "lighthouse.status" in data:
+                self._lighthouse_status = int(data["lighthouse.status"])
+            if "kalman.varPX" in data:
+                self._variances.append(
+                    (data["kalman.varPX"], data["kalman.varPY"], data["kalman.varPZ"])
+                )
+
+    def _on_fully_connected(self, uri: str) -> None:
+        self._connected.set()
+
+    def _on_failed(self, uri: str, msg: str) -> None:
+        self._failed = msg or "connection failed"
+        self._connected.set()
+
+    def _on_lost(self, uri: str, msg: str) -> None:
+        self._lost = msg or "connection lost"
+
+    def _on_disconnected(self, uri: str) -> None:
+        if not self._closed and self._lost is None:
+            self._lost = "disconnected"
+
+    # -- Driver ----------------------------------------------------------------------------
+    def connect(self, timeout_s: float) -> None:
+        scheme = urlsplit(self.uri).scheme
+        if scheme not in ("radio", "udp", "mock", "usb", "debug"):
+            raise FlightError(
+                f"URI {self.uri!r}: unknown scheme {scheme!r}; use radio://, udp:// or mock://"
+            )
+        init_cflib_drivers(self.uri)
+        # With no TOC cache cflib warns on every connect; the TOCs are simply downloaded.
+        logging.getLogger("cflib.crazyflie.toccache").setLevel(logging.ERROR)
+        from cflib.crazyflie import Crazyflie
+
+        cf = Crazyflie(rw_cache=None)
+        cf.fully_connected.add_callback(self._on_fully_connected)
+        cf.connection_failed.add_callback(self._on_failed)
+        cf.connection_lost.add_callback(self._on_lost)
+        cf.disconnected.add_callback(self._on_disconnected)
+        self._cf = cf
+        start = time.monotonic()
+        cf.open_link(self.uri)
+        if not self._connected.wait(timeout_s):
+            self._closed = True
+            self._safe_close_link()
+            raise ConnectTimeoutError(
+                f"no answer from {self.uri} within {timeout_s:g} s "
+                "(failsafe.connect_timeout_s); check that the Crazyflie is on and in range, "
+                "the Crazyradio is plugged in, and the URI (channel, address) is right"
+            )
+        if self._failed is not None:
+            self._closed = True
+            self._safe_close_link()
+            raise FlightError(f"could not connect to {self.uri}: {self._failed.splitlines()[0]}")
+        logger.info("connected to %s in %.2f s", self.uri, time.monotonic() - start)
+        if self.uri.startswith("mock://") and not self._fixed_clock:
+            from drivers.mock import clock_for_uri
+
+            # The simulated Crazyflie booted at this connect: its clock (lock-step or
+            # real time) is the flight clock from now on.
+            self.clock = clock_for_uri(self.uri)
+        self._start_logging()
+
+    def _safe_close_link(self) -> None:
+        if self._cf is not None:
+            try:
+                self._cf.close_link()
+            except Exception as exc:  # noqa: BLE001 - closing after a failure must not raise
+                logger.debug("close_link after failure: %s", exc)
+
+    def _in_toc(self, name: str) -> bool:
+        return self._cf.log.toc.get_element_by_complete_name(name) is not None
+
+    def _start_logging(self) -> None:
+        from cflib.crazyflie.log import LogConfig
+
+        cf = self._cf
+        pose = LogConfig(name="gs_pose", period_in_ms=POSE_PERIOD_MS)
+        for v in ("x", "y", "z", "vx", "vy", "vz"):
+            pose.add_variable(f"stateEstimate.{v}", "float")
+        att = LogConfig(name="gs_attitude", period_in_ms=POSE_PERIOD_MS)
+        for v in ("qx", "qy", "qz", "qw"):
+            att.add_variable(f"stateEstimate.{v}", "float")
+        status = LogConfig(name="gs_status", period_in_ms=STATUS_PERIOD_MS)
+        if self._in_toc("pm.vbat"):
+            status.add_variable("pm.vbat", "float")
+        if self._in_toc("lighthouse.status"):
+            status.add_variable("lighthouse.status")
+        if all(self._in_toc(f"kalman.varP{a}") for a in "XYZ"):
+            for a in "XYZ":
+                status.add_variable(f"kalman.varP{a}", "float")
+        blocks = [(pose, self._on_pose), (att, self._on_attitude)]
+        if status.variables or status.default_fetch_as:
+            blocks.append((status, self._on_status))
+        for conf, cb in blocks:
+            try:
+                cf.log.add_config(conf)
+            except (KeyError, AttributeError) as exc:
+                raise FlightError(
+                    f"{self.uri}: cannot log {conf.name} ({exc}); the firmware lacks the "
+                    "stateEstimate variables this ground station needs"
+                ) from None
+            conf.data_received_cb.add_callback(cb)
+            conf.start()
+            self._blocks.append(conf)
+
+    def _param(self, name: str, value: str) -> bool:
+        try:
+            if self._cf.param.toc.get_element_by_complete_name(name) is None:
+                return False
+            self._cf.param.set_value(name, value)
+            return True
+        except Exception as exc:  # noqa: BLE001 - a missing parameter is reported, not fatal
+            logger.warning("setting %s failed: %s", name, exc)
+            return False
+
+    def _wait(self, seconds: float) -> None:
+        end = self.clock.now() + seconds
+        # 1 µs slack: a simulated clock may stop a rounding error short of its target
+        while self.clock.now() < end - 1e-6:
+            self.clock.sleep_until(min(end, self.clock.now() + 0.01))
+
+    def preflight(self, estimator_timeout_s: float) -> PreflightInfo:
+        cf = self._cf
+        start = self.clock.now()
+        has_reset = self._param("kalman.resetEstimation", "1")
+        if has_reset:
+            self._wait(0.1)
+            self._param("kalman.resetEstimation", "0")
+        with self._lock:
+            self._variances.clear()
+        converged = False
+        settle = math.nan
+        deadline = start + estimator_timeout_s
+        while self.clock.now() < deadline:
+            self._wait(0.05)
+            with self._lock:
+                hist = list(self._variances)
+                have_pose = self._pose is not None
+            if len(hist) == self._variances.maxlen:
+                spread = np.ptp(np.asarray(hist), axis=0)
+                if np.all(spread < VARIANCE_THRESHOLD) and have_pose:
+                    converged = True
+                    break
+            elif not all(self._in_toc(f"kalman.varP{a}") for a in "XYZ") and have_pose:
+                converged = True  # no Kalman variances to watch: a fresh pose is all we have
+                break
+            if self._lost is not None:
+                raise FlightError(f"link to {self.uri} lost during preflight: {self._lost}")
+        settle = self.clock.now() - start
+        # Wait for a fresh pose sample after the reset.
+        self._wait(2 * POSE_PERIOD_MS / 1000)
+        deck = False
+        try:
+            el = cf.param.toc.get_element_by_complete_name("deck.bcLighthouse4")
+            if el is not None:
+                deck = bool(int(cf.param.get_value("deck.bcLighthouse4", timeout=1)))
+        except Exception as exc:  # noqa: BLE001 - informational only
+            logger.debug("deck.bcLighthouse4: %s", exc)
+        with self._lock:
+            vbat, lh = self._vbat, self._lighthouse_status
+        try:
+            proto = int(cf.platform.get_protocol_version())
+        except Exception:  # noqa: BLE001 - informational only
+            proto = -1
+        return PreflightInfo(
+            battery_v=vbat,
+            lighthouse_status=lh,
+            lighthouse_deck=deck,
+            estimator_converged=converged,
+            estimator_settle_s=settle,
+            firmware_protocol=proto,
+            name=self.uri,
+        )
+
+    def arm(self) -> None:
+        cf = self._cf
+        cf.supervisor.send_arming_request(True)
+        # The firmware locks the thrust after boot until a zero-thrust setpoint arrives.
+        cf.commander.send_setpoint(0, 0, 0, 0)
+
+    def disarm(self) -> None:
+        if self._cf is not None and self._lost is None:
+            self._cf.supervisor.send_arming_request(False)
+
+    def latest_pose(self) -> PoseSample | None:
+        with self._lock:
+            return self._pose
+
+    def battery_v(self) -> float:
+        with self._lock:
+            return self._vbat
+
+    def send(self, command: Command) -> None:
+        if self._lost is not None or self._cf is None or self._cf.link is None:
+            raise LinkLostError(self._lost or "not connected")
+        a = setpoint_args(command)
+        cmd = self._cf.commander
+        if a.mode is CommandMode.THRUST:
+            cmd.send_setpoint(a.roll_deg, a.pitch_deg, a.yawrate_deg_s, a.thrust)
+        else:
+            cmd.send_zdistance_setpoint(a.roll_deg, a.pitch_deg, a.yawrate_deg_s, a.z_m)
+
+    def stop_motors(self) -> None:
+        if self._cf is None or self._cf.link is None:
+            return
+        try:
+            self._cf.commander.send_stop_setpoint()
+        except Exception as exc:  # noqa: BLE001 - stopping must never raise
+            logger.warning("stop setpoint failed: %s", exc)
+
+    def link_lost(self) -> str | None:
+        return self._lost
+
+    def close(self) -> None:
+        if self._closed:
+            return
+        self._closed = True
+        for conf in self._blocks:
+            try:
+                conf.stop()
+            except Exception as exc:  # noqa: BLE001
+                logger.debug("log stop: %s", exc)
+        self._blocks = []
+        self._safe_close_link()

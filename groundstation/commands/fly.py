@@ -1,0 +1,161 @@
+"""``groundstation fly MISSION.toml``: fly a mission on a Crazyflie (or the simulated one).
+
+connect → preflight → arm → take off → go to start → track → land → disarm
+→ close; the log is written throughout and always closed. A failsafe
+(geofence, stale pose, lost link, controller failure, low battery, Ctrl-C)
+lands and exits 1; a bad mission or option exits 2.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import signal
+import threading
+from datetime import datetime, timezone
+from pathlib import Path
+from typing import Annotated, Any
+
+import typer
+
+from groundstation.commands.common import handle_errors
+from groundstation.errors import FlightError, UserInputError
+
+logger = logging.getLogger(__name__)
+
+
+def default_log_path(mission_name: str, directory: Path = Path("logs")) -> Path:
+    """``logs/<UTC timestamp>_<mission>.mcap``, unique."""
+    stamp = datetime.now(timezone.utc).strftime("%Y%m%dT%H%M%SZ")
+    path = directory / f"{stamp}_{mission_name}.mcap"
+    n = 1
+    while path.exists():
+        path = directory / f"{stamp}_{mission_name}-{n}.mcap"
+        n += 1
+    return path
+
+
+def fly_command(
+    mission: Annotated[Path, typer.Argument(help="Mission file (TOML).")],
+    uri: Annotated[
+        str | None,
+        typer.Option(help="Override the mission's URI: radio://…, udp://host:port, mock://N?…"),
+    ] = None,
+    log: Annotated[
+        Path | None, typer.Option(help="Flight log (MCAP); default logs/<time>_<mission>.mcap.")
+    ] = None,
+    metrics: Annotated[
+        Path | None, typer.Option(help="Write the track-phase metrics JSON (same as sim).")
+    ] = None,
+    parallel: Annotated[
+        bool, typer.Option(help="Step the axis controllers in a persistent process pool.")
+    ] = False,
+) -> None:
+    """Fly MISSION: take off, track the trajectory with its controller at 100 Hz, land."""
+    # handle_errors is applied inside so that the log is closed before the exit code.
+    handle_errors(_fly)(mission, uri, log, metrics, parallel)
+
+
+def _fly(
+    mission_path: Path,
+    uri: str | None,
+    log_path: Path | None,
+    metrics_path: Path | None,
+    parallel: bool,
+) -> None:
+    from rich.console import Console
+
+    from drivers.cflib_driver import CflibDriver
+    from groundstation.axis_pool import make_axis_set
+    from groundstation.control.factory import window_rows
+    from groundstation.flight.loop import Interrupt, run_mission
+    from groundstation.flight.status import LiveStatus
+    from groundstation.flight.summary import flight_metrics, summary_lines, summary_table
+    from groundstation.flightlog import FlightLogWriter
+    from groundstation.mission import load_mission
+
+    m = load_mission(mission_path)
+    uri = uri or m.uri
+    if "://" not in uri:
+        raise UserInputError(
+            f"--uri {uri!r}: expected a cflib URI such as mock://0, radio://0/80/2M/E7E7E7E7E7 "
+            "or udp://127.0.0.1:19850"
+        )
+    if metrics_path is not None and metrics_path.is_dir():
+        raise UserInputError(f"--metrics {metrics_path} is a directory; give a file like m.json")
+    if uri.startswith("mock://"):
+        from drivers.mock.faults import parse_mock_uri
+
+        parse_mock_uri(uri)  # a bad fault parameter is a user error (exit 2), before connecting
+    if log_path is None:
+        log_path = default_log_path(m.name)
+    opts = m.controller.options
+    metadata = {
+        "mission": m.name,
+        "mission_file": str(mission_path),
+        "controller": m.controller.kind.value,
+        "preset": opts.preset.value,
+        "command_mode": m.command_mode.value,
+        "uri": uri,
+        "parallel": str(parallel),
+        "geofence_min": ",".join(f"{v:g}" for v in m.geofence.lo),
+        "geofence_max": ",".join(f"{v:g}" for v in m.geofence.hi),
+        "trajectory": m.trajectory.trajectory.name,
+        "duration_s": f"{m.trajectory.duration_s:g}",
+    }
+    writer = FlightLogWriter.open(
+        log_path, metadata=metadata, mission_text=m.source_text, mission_name=mission_path.name
+    )
+    console = Console(stderr=True)
+    out = Console()
+    interrupt = Interrupt()
+    previous = None
+    if threading.current_thread() is threading.main_thread():
+
+        def on_sigint(signum: int, frame: Any) -> None:
+            interrupt.set()
+
+        previous = signal.signal(signal.SIGINT, on_sigint)
+    horizon = window_rows(m.controller.kind, opts)
+
+    def make_runner(buffers: dict) -> Any:
+        return make_axis_set(m.controller.kind, tuple(buffers), opts, buffers, parallel=parallel)
+
+    result = None
+    try:
+        driver = CflibDriver(uri)
+        with LiveStatus(mission_name=m.name, uri=uri, console=console) as status:
+            result = run_mission(
+                mission=m,
+                driver=driver,
+                horizon=horizon,
+                make_runner=make_runner,
+                log=writer,
+                interrupt=interrupt,
+                status=status.update,
+                on_phase=status.phase,
+            )
+        run_metrics = flight_metrics(m, result, uri=uri)
+        doc = run_metrics.to_json()
+        writer.add_metadata(
+            "metrics",
+            {k: json.dumps(v) for k, v in doc.items()},
+        )
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGINT, previous)
+        writer.close()
+    out.print(summary_table(m, result, run_metrics))
+    for line in summary_lines(result, run_metrics):
+        out.print(line, highlight=False, soft_wrap=True)
+    out.print(f"log: {log_path}", highlight=False, soft_wrap=True)
+    if metrics_path is not None:
+        from groundstation.commands.sim import write_metrics_json
+
+        write_metrics_json(metrics_path, doc)
+    if result.failsafe is not None:
+        fs = result.failsafe
+        raise FlightError(
+            f"failsafe {fs.reason.value} at t = {fs.t:.2f} s: {fs.text}; "
+            f"response: {fs.response.value}; log closed: {log_path}"
+        )

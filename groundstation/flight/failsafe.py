@@ -1,0 +1,141 @@
+"""Failsafes: what ends a flight early, and the laws that still bring the vehicle down.
+
+Every failsafe ends in a controlled landing, or in a motor stop where
+landing is impossible, with an event in the log and a non-zero exit:
+
+| reason | detected by | response |
+|---|---|---|
+| geofence | measured position outside the fence box | land (re-planned, back inside) |
+| stale pose | no new pose sample for ``stale_pose_s`` | blind landing (open loop) |
+| lost link | the driver reports the link gone | motor stop (nothing can be sent) |
+| controller failure | a step raises or returns a non-finite input | land with the safety LQR |
+| low battery | filtered voltage below ``low_battery_v`` in flight | land |
+| interrupt | SIGINT (Ctrl-C); a second one stops the motors | land |
+
+The safety controller is the setpoint LQR ``u = sat(-K (x - x̄_k))`` with the
+high-gain weights of the axis (a closed form that cannot fail). The blind
+landing holds a level attitude and ramps the thrust from ``0.95 m g`` to
+``0.75 m g`` over ``blind_landing_s`` (thrust mode), or ramps the z-distance
+height down at the descent speed (the firmware keeps holding it); then the
+motors stop.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass
+from enum import Enum
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.linalg import solve_discrete_are
+
+from groundstation.control.controller import ControllerKind, ControlOutput, ControlStatus
+from groundstation.control.model import GRAVITY, GainLevel, WeightPreset, axis_model, weights
+from groundstation.records import Command, CommandMode
+
+logger = logging.getLogger(__name__)
+
+
+class FailsafeReason(str, Enum):
+    """Why a flight ended early."""
+
+    GEOFENCE = "geofence"
+    STALE_POSE = "stale-pose"
+    LOST_LINK = "lost-link"
+    CONTROLLER_FAILURE = "controller-failure"
+    LOW_BATTERY = "low-battery"
+    INTERRUPT = "interrupt"
+    PREFLIGHT = "preflight"
+
+
+class Response(str, Enum):
+    """How the loop reacts to a failsafe."""
+
+    LAND = "land"
+    BLIND_LAND = "blind-land"
+    MOTOR_STOP = "motor-stop"
+
+
+RESPONSES: dict[FailsafeReason, Response] = {
+    FailsafeReason.GEOFENCE: Response.LAND,
+    FailsafeReason.STALE_POSE: Response.BLIND_LAND,
+    FailsafeReason.LOST_LINK: Response.MOTOR_STOP,
+    FailsafeReason.CONTROLLER_FAILURE: Response.LAND,
+    FailsafeReason.LOW_BATTERY: Response.LAND,
+    FailsafeReason.INTERRUPT: Response.LAND,
+    FailsafeReason.PREFLIGHT: Response.MOTOR_STOP,
+}
+
+
+@dataclass(frozen=True)
+class FailsafeEvent:
+    """A failsafe that fired."""
+
+    t: float  # [s] run time
+    reason: FailsafeReason
+    response: Response
+    text: str  # what happened, for the terminal and the log
+
+
+class SafetyController:
+    """``u = sat(-K (x - x̄_k))``: the setpoint LQR of one axis with its high-gain weights."""
+
+    kind = ControllerKind.LQR
+
+    def __init__(self, axis: str, preset: WeightPreset = WeightPreset.AS_FLOWN) -> None:
+        model = axis_model(axis)
+        w = weights(preset, model.axis, GainLevel.HIGH)
+        P = solve_discrete_are(model.A, model.B, w.Q, w.R)
+        B = model.B
+        self.K = np.linalg.solve(B.T @ P @ B + w.R, B.T @ P @ model.A)[0]  # (2,)
+        self.u_max = model.u_max
+        self.horizon = 1
+
+    def step(self, x: NDArray[np.float64], window: NDArray[np.float64]) -> ControlOutput:
+        e0 = float(x[0]) - float(window[0, 0])
+        e1 = float(x[1]) - float(window[0, 1])
+        u = -(self.K[0] * e0 + self.K[1] * e1)
+        u = max(-self.u_max, min(self.u_max, u))
+        return ControlOutput(u=u, status=ControlStatus.OK)
+
+    def reset(self) -> None:
+        return None
+
+
+class BatteryFilter:
+    """First-order low-pass ``v ← v + α (v_meas - v)`` so that a motor-load dip does not land us."""
+
+    def __init__(self, time_constant_s: float = 1.0, Ts: float = 0.01) -> None:
+        self.alpha = Ts / (time_constant_s + Ts)
+        self.value = math.nan
+
+    def update(self, v: float) -> float:
+        if math.isfinite(v):
+            self.value = (
+                v if not math.isfinite(self.value) else self.value + self.alpha * (v - self.value)
+            )
+        return self.value
+
+
+def blind_landing_command(
+    *,
+    mode: CommandMode,
+    elapsed_s: float,
+    duration_s: float,
+    mass_kg: float,
+    z_start: float,
+    descent_speed: float,
+) -> Command | None:
+    """The open-loop landing command ``elapsed_s`` into a blind landing (None: stop motors)."""
+    if elapsed_s >= duration_s:
+        return None
+    if mode is CommandMode.THRUST:
+        frac = elapsed_s / duration_s if duration_s > 0 else 1.0
+        thrust = mass_kg * GRAVITY * (0.95 - 0.20 * frac)
+        return Command(mode=mode, roll=0.0, pitch=0.0, yaw_rate=0.0, thrust=thrust, z=math.nan)
+    z = z_start - descent_speed * elapsed_s
+    if z <= 0.0:
+        return None
+    return Command(mode=mode, roll=0.0, pitch=0.0, yaw_rate=0.0, thrust=math.nan, z=z)

@@ -1,0 +1,619 @@
+"""The timed 100 Hz flight loop and the phase sequence around it.
+
+Phases: connect (bounded timeout) → preflight (battery, Lighthouse,
+estimator reset and convergence) → arm → take off → go to start → track →
+land → disarm → close.
+
+Each tick ``k`` starts at its deadline ``d_k`` (deadline scheduling:
+``d_{k+1} = d_k + Ts``, never ``sleep(Ts)``): read the latest pose, check the
+failsafes, step the axis controllers on their preview windows
+``R_k = plan[k : k + N]``, run the cascade (accelerations → roll, pitch,
+thrust; DESIGN.md §3) and send the command, all inside ``[d_k, d_{k+1})``. A
+tick that ends after ``d_{k+1}`` is an overrun: it is counted, logged, and
+the missed deadlines are skipped (the reference index advances with them, so
+the reference never lags wall time and nothing is sent twice in a burst).
+The period error ``(t_k - t_{k-1}) - Ts`` of the tick start times measures
+the jitter. Compute time is measured with ``time.perf_counter`` even on a
+lock-step clock.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Protocol
+
+import numpy as np
+
+from drivers.base import Driver, LinkLostError, PoseSample, PreflightInfo
+from drivers.conventions import yaw_from_quaternion
+from groundstation.control.cascade import spatial_attitude_thrust
+from groundstation.control.controller import ControlOutput
+from groundstation.control.model import TS, Z_ORIGIN_HEIGHT, Axis
+from groundstation.errors import FlightError
+from groundstation.flight.clock import Clock
+from groundstation.flight.failsafe import (
+    RESPONSES,
+    BatteryFilter,
+    FailsafeEvent,
+    FailsafeReason,
+    Response,
+    SafetyController,
+    blind_landing_command,
+)
+from groundstation.flight.phases import (
+    Phase,
+    ReferencePlan,
+    build_plan,
+    landing_segments,
+    mission_plan,
+)
+from groundstation.mission import Mission
+from groundstation.records import AxisStep, Command, CommandMode, StepRecord
+
+logger = logging.getLogger(__name__)
+
+AXES = (Axis.X, Axis.Y, Axis.Z)
+_OFFSET = np.array([0.0, 0.0, Z_ORIGIN_HEIGHT])  # world → axis coordinates
+YAW_GAIN = 1.0  # [1/s] ψ̇̄ = -k ψ keeps the heading at 0
+YAW_RATE_MAX = math.radians(90.0)  # [rad/s]
+
+
+class FlightLog(Protocol):
+    """What the loop writes to (groundstation.flightlog.FlightLogWriter satisfies it)."""
+
+    def write_step(self, record: StepRecord) -> None: ...
+
+    def event(self, t: float, level: str, text: str) -> None: ...
+
+
+class AxisRunner(Protocol):
+    """Axis controllers bound to a reference buffer (groundstation.axis_pool.AxisSet)."""
+
+    axes: tuple[Axis, ...]
+
+    def step(self, states: np.ndarray, k: int) -> tuple[ControlOutput, ...]:
+        """states: (n_axes, 2) [m, m/s]; k: index of the current reference sample."""
+        ...
+
+
+class SafetyAxes:
+    """The failsafe landing's controllers: the safety LQR of each axis on a landing plan."""
+
+    def __init__(self, axes: tuple[Axis, ...], plan: ReferencePlan, preset) -> None:
+        self.axes = axes
+        self._ctrl = [SafetyController(a.value, preset) for a in axes]
+        self._bufs = [plan.buffers[AXES.index(a)] for a in axes]
+
+    def step(self, states: np.ndarray, k: int) -> tuple[ControlOutput, ...]:
+        return tuple(
+            c.step(states[i], b[k : k + 1])
+            for i, (c, b) in enumerate(zip(self._ctrl, self._bufs, strict=True))
+        )
+
+
+@dataclass(frozen=True)
+class StatusSnapshot:
+    """What the live terminal status shows, once per tick."""
+
+    t: float  # [s] run time
+    phase: str
+    position_error_m: float  # ‖p - p̄‖ [m]
+    interpolation: dict[str, float]  # axis → c
+    compute_ms: float  # [ms] this tick's cascade
+    battery_v: float  # [V]
+    control_actions: int  # N_s so far
+    overruns: int
+
+
+@dataclass
+class LoopStats:
+    """Counters and timing the loop accumulates."""
+
+    control_actions: int = 0  # N_s over the whole flight
+    track_actions: int = 0  # N_s over the track phase
+    overruns: int = 0
+    skipped_deadlines: int = 0
+    period_errors_s: list[float] = field(default_factory=list)  # (t_k - t_{k-1}) - Ts
+
+    def jitter(self) -> dict[str, float]:
+        """Median and max |period error| [ms] and the count of periods measured."""
+        e = np.abs(np.asarray(self.period_errors_s, dtype=float))
+        if e.size == 0:
+            return {"median_ms": 0.0, "max_ms": 0.0, "p99_ms": 0.0, "periods": 0}
+        return {
+            "median_ms": float(np.median(e) * 1e3),
+            "p99_ms": float(np.percentile(e, 99) * 1e3),
+            "max_ms": float(e.max() * 1e3),
+            "periods": int(e.size),
+        }
+
+
+@dataclass(frozen=True)
+class FlightResult:
+    """How a flight ended."""
+
+    completed: bool  # the mission ran to its end with no failsafe
+    failsafe: FailsafeEvent | None
+    records: list[StepRecord]  # every tick of every phase
+    stats: LoopStats
+    preflight: PreflightInfo | None
+    phases_reached: tuple[str, ...]
+    battery_v: float  # [V] last filtered value
+
+    def track_records(self) -> list[StepRecord]:
+        return [r for r in self.records if r.phase == Phase.TRACK.value]
+
+
+class Interrupt:
+    """A flag set from a signal handler; counts how often it was raised."""
+
+    def __init__(self) -> None:
+        self._event = threading.Event()
+        self.count = 0
+
+    def set(self) -> None:
+        self.count += 1
+        self._event.set()
+
+    def is_set(self) -> bool:
+        return self._event.is_set()
+
+
+def _axis_states(pose: PoseSample, axes: tuple[Axis, ...]) -> np.ndarray:
+    """(n_axes, 2) [m, m/s] axis states of the controlled axes (z: height - 1.25 m)."""
+    out = np.empty((len(axes), 2))
+    for i, a in enumerate(axes):
+        j = AXES.index(a)
+        out[i, 0] = pose.position[j] - _OFFSET[j]
+        out[i, 1] = pose.velocity[j]
+    return out
+
+
+class FlightLoop:
+    """Runs one mission on a connected, armed driver: take off → track → land."""
+
+    def __init__(
+        self,
+        *,
+        mission: Mission,
+        driver: Driver,
+        clock: Clock,
+        runner: AxisRunner,
+        horizon: int,
+        log: FlightLog,
+        t0: float,
+        interrupt: Interrupt | None = None,
+        status: Callable[[StatusSnapshot], None] | None = None,
+        Ts: float = TS,
+    ) -> None:
+        self.mission = mission
+        self.driver = driver
+        self.clock = clock
+        self.runner = runner
+        self.horizon = horizon
+        self.log = log
+        self.t0 = t0
+        self.interrupt = interrupt or Interrupt()
+        self.status = status
+        self.Ts = Ts
+        self.stats = LoopStats()
+        self.records: list[StepRecord] = []
+        self.failsafe: FailsafeEvent | None = None
+        self.battery = BatteryFilter(Ts=Ts)
+        self.phases_reached: list[str] = []
+        self.controlled = AXES if mission.command_mode is CommandMode.THRUST else (Axis.X, Axis.Y)
+
+    # -- helpers ------------------------------------------------------------------------
+    def _t(self) -> float:
+        return self.clock.now() - self.t0
+
+    def _event(self, level: str, text: str) -> None:
+        logger.info("%s: %s", level, text)
+        self.log.event(self._t(), level, text)
+
+    def _enter(self, phase: str) -> None:
+        if not self.phases_reached or self.phases_reached[-1] != phase:
+            self.phases_reached.append(phase)
+            self._event("info", f"phase {phase}")
+
+    def _trigger(self, reason: FailsafeReason, text: str) -> Response:
+        response = RESPONSES[reason]
+        ev = FailsafeEvent(t=self._t(), reason=reason, response=response, text=text)
+        if self.failsafe is None:
+            self.failsafe = ev
+        self._event("error", f"failsafe {reason.value}: {text} → {response.value}")
+        return response
+
+    def _send(self, command: Command | None) -> bool:
+        """Send (None = stop motors); False if the link is lost."""
+        try:
+            if command is None:
+                self.driver.stop_motors()
+            else:
+                self.driver.send(command)
+        except LinkLostError:
+            return False
+        return True
+
+    def _command(
+        self, outputs: dict[Axis, ControlOutput], pose: PoseSample, ref_z: float
+    ) -> Command:
+        lim = self.mission.limits
+        a = [outputs[ax].u if ax in outputs else 0.0 for ax in AXES]
+        yaw = yaw_from_quaternion(*pose.quaternion)
+        att = spatial_attitude_thrust(
+            a[0],
+            a[1],
+            a[2],
+            yaw=yaw,
+            mass=lim.mass_kg,
+            max_tilt=lim.max_tilt_rad,
+            f_max=lim.max_thrust_n,
+        )
+        yaw_rate = max(-YAW_RATE_MAX, min(YAW_RATE_MAX, -YAW_GAIN * yaw))
+        if self.mission.command_mode is CommandMode.THRUST:
+            return Command(CommandMode.THRUST, att.roll, att.pitch, yaw_rate, att.thrust, math.nan)
+        return Command(CommandMode.ZDISTANCE, att.roll, att.pitch, yaw_rate, math.nan, ref_z)
+
+    def _landing(self, pose: PoseSample) -> tuple[ReferencePlan, AxisRunner]:
+        """A landing plan from the current position and the safety LQRs that fly it."""
+        plan = build_plan(landing_segments(self.mission, pose.position, self.Ts), 1)
+        return plan, SafetyAxes(
+            tuple(self.controlled), plan, self.mission.controller.options.preset
+        )
+
+    # -- the loop -----------------------------------------------------------------------
+    def run(self, plan: ReferencePlan) -> None:
+        """Fly ``plan`` (take off → … → land) tick by tick; returns once the motors are off."""
+        m = self.mission
+        fs = m.failsafe
+        Ts = self.Ts
+        runner: AxisRunner = self.runner
+        if tuple(runner.axes) != tuple(self.controlled):
+            raise ValueError(
+                f"runner axes {runner.axes} differ from the controlled axes {self.controlled}"
+            )
+        k = 0
+        deadline = self.clock.now()
+        t_prev = math.nan
+        landing = False  # a failsafe landing is under way
+        blind_since = math.nan  # run time the blind landing started
+        blind_z = math.nan
+        last_pose: PoseSample | None = self.driver.latest_pose()
+        airborne = False
+        while True:
+            self.clock.sleep_until(deadline)
+            t_now = self.clock.now()
+            tick_start = time.perf_counter()
+            period = t_now - t_prev if math.isfinite(t_prev) else Ts
+            if math.isfinite(t_prev):
+                self.stats.period_errors_s.append(period - Ts)
+            t_prev = t_now
+            t_run = t_now - self.t0
+
+            pose = self.driver.latest_pose()
+            vbat = self.battery.update(self.driver.battery_v())
+            phase = plan.phases[min(k, plan.length - 1)]
+
+            # ---- failsafes ---------------------------------------------------------------
+            land_now = False
+            lost = self.driver.link_lost()
+            if lost is not None:
+                self._trigger(FailsafeReason.LOST_LINK, f"link lost: {lost}")
+                self._send(None)
+                break
+            if self.interrupt.is_set():
+                if self.interrupt.count >= 2 or not airborne:
+                    if (
+                        self.failsafe is None
+                        or self.failsafe.reason is not FailsafeReason.INTERRUPT
+                    ):
+                        self._trigger(FailsafeReason.INTERRUPT, "interrupted (Ctrl-C)")
+                    self._event("error", "second interrupt: motors stopped")
+                    self._send(None)
+                    break
+                if not landing:
+                    self._trigger(FailsafeReason.INTERRUPT, "interrupted (Ctrl-C): landing")
+                    land_now = True
+            stale = pose is None or (t_now - pose.t) > fs.stale_pose_s
+            if stale and not math.isfinite(blind_since):
+                age = math.inf if pose is None else t_now - pose.t
+                self._trigger(
+                    FailsafeReason.STALE_POSE,
+                    f"no pose sample for {age:.3f} s (limit failsafe.stale_pose_s = "
+                    f"{fs.stale_pose_s} s)",
+                )
+                if not airborne:
+                    self._send(None)
+                    break
+                blind_since = t_run
+                blind_z = last_pose.position[2] if last_pose is not None else m.takeoff.height_m
+                self._enter(Phase.BLIND_LAND.value)
+            if pose is not None:
+                last_pose = pose
+            if not math.isfinite(blind_since) and not landing:
+                if airborne and not m.geofence.contains(pose.position):
+                    land_now = True
+                    self._trigger(
+                        FailsafeReason.GEOFENCE,
+                        f"position {np.round(pose.position, 3).tolist()} m outside the "
+                        f"geofence ({m.geofence.violation(pose.position)})",
+                    )
+                elif airborne and math.isfinite(vbat) and vbat < fs.low_battery_v:
+                    land_now = True
+                    self._trigger(
+                        FailsafeReason.LOW_BATTERY,
+                        f"battery {vbat:.2f} V below failsafe.low_battery_v = {fs.low_battery_v} V",
+                    )
+                if land_now:
+                    landing = True
+                    plan, runner = self._landing(pose)
+                    k = 0
+                    phase = Phase.LAND
+
+            # ---- command -------------------------------------------------------------------
+            axes_steps: tuple[AxisStep, ...] = ()
+            ref_p = plan.positions[min(k, plan.length - 1)]
+            ref_v = plan.velocities[min(k, plan.length - 1)]
+            command: Command | None
+            done = False
+            if math.isfinite(blind_since):
+                phase = Phase.BLIND_LAND
+                command = blind_landing_command(
+                    mode=m.command_mode,
+                    elapsed_s=t_run - blind_since,
+                    duration_s=fs.blind_landing_s,
+                    mass_kg=m.limits.mass_kg,
+                    z_start=blind_z,
+                    descent_speed=m.landing.descent_speed,
+                )
+                done = command is None
+            elif k >= plan.length or (
+                phase is Phase.LAND
+                and ref_p[2] <= m.landing.cutoff_height_m
+                and pose.position[2] <= m.landing.cutoff_height_m + 0.03
+            ):
+                command = None
+                done = True
+            else:
+                states = _axis_states(pose, self.controlled)
+                try:
+                    outputs = runner.step(states, k)
+                    bad = [
+                        a.value
+                        for a, o in zip(self.controlled, outputs, strict=True)
+                        if not math.isfinite(o.u)
+                    ]
+                    if bad:
+                        raise FloatingPointError(f"non-finite input on axis {', '.join(bad)}")
+                except Exception as exc:  # noqa: BLE001 - any controller failure lands
+                    self._trigger(
+                        FailsafeReason.CONTROLLER_FAILURE,
+                        f"{type(exc).__name__}: {exc}; landing with the safety LQR",
+                    )
+                    landing = True
+                    plan, runner = self._landing(pose)
+                    k = 0
+                    phase = Phase.LAND
+                    outputs = runner.step(states, k)
+                    ref_p = plan.positions[0]
+                    ref_v = plan.velocities[0]
+                command = self._command(
+                    dict(zip(self.controlled, outputs, strict=True)), pose, float(ref_p[2])
+                )
+                axes_steps = tuple(
+                    AxisStep(
+                        axis=a,
+                        state=states[i],
+                        reference=np.array(plan.buffers[AXES.index(a)][k]),
+                        output=outputs[i],
+                    )
+                    for i, a in enumerate(self.controlled)
+                )
+            self._enter(phase.value)
+            if not self._send(command):
+                self._trigger(FailsafeReason.LOST_LINK, "link lost while sending a setpoint")
+                break
+            if command is not None:
+                airborne = airborne or (
+                    command.mode is CommandMode.ZDISTANCE or command.thrust > 0.0
+                )
+                self.stats.control_actions += 1
+                if phase is Phase.TRACK:
+                    self.stats.track_actions += 1
+            compute = time.perf_counter() - tick_start
+            next_deadline = deadline + Ts
+            t_end = self.clock.now()
+            overrun = t_end > next_deadline
+            shown = last_pose
+            record = StepRecord(
+                t=t_run,
+                phase=phase.value,
+                position=np.array(shown.position) if shown is not None else np.full(3, np.nan),
+                velocity=np.array(shown.velocity) if shown is not None else np.full(3, np.nan),
+                quaternion=np.array(shown.quaternion)
+                if shown is not None
+                else np.array([0.0, 0.0, 0.0, 1.0]),
+                reference_position=np.array(ref_p),
+                reference_velocity=np.array(ref_v),
+                axes=axes_steps,
+                command=command,
+                compute_s=compute,
+                period_s=period,
+                overrun=overrun,
+            )
+            self.records.append(record)
+            self.log.write_step(record)
+            if self.status is not None:
+                err = (
+                    float(np.linalg.norm(shown.position - ref_p)) if shown is not None else math.nan
+                )
+                self.status(
+                    StatusSnapshot(
+                        t=t_run,
+                        phase=phase.value,
+                        position_error_m=err,
+                        interpolation={s.axis.value: s.output.c for s in axes_steps},
+                        compute_ms=compute * 1e3,
+                        battery_v=vbat,
+                        control_actions=self.stats.control_actions,
+                        overruns=self.stats.overruns,
+                    )
+                )
+            if done:
+                self._event("info", "motors stopped")
+                break
+            # ---- next deadline ---------------------------------------------------------------
+            deadline = next_deadline
+            k += 1
+            if overrun:
+                self.stats.overruns += 1
+                skipped = 0
+                now = self.clock.now()
+                while deadline <= now:
+                    deadline += Ts
+                    skipped += 1
+                k += skipped
+                self.stats.skipped_deadlines += skipped
+                self._event(
+                    "warning",
+                    f"overrun at t = {t_run:.3f} s: tick took {(t_end - t_now) * 1e3:.2f} ms, "
+                    f"{skipped} deadline(s) skipped",
+                )
+
+
+def run_mission(
+    *,
+    mission: Mission,
+    driver: Driver,
+    horizon: int,
+    make_runner: Callable[[dict[Axis, np.ndarray]], AxisRunner],
+    log: FlightLog,
+    interrupt: Interrupt | None = None,
+    status: Callable[[StatusSnapshot], None] | None = None,
+    on_phase: Callable[[str], None] | None = None,
+) -> FlightResult:
+    """connect → preflight → arm → (take off → go to start → track → land) → disarm → close.
+
+    ``make_runner(buffers)`` builds the axis controllers bound to the plan's
+    reference buffers (axis → (K + N, 2), ``horizon`` = N rows of preview),
+    after the preflight so that a silent device fails fast; a runner with a
+    ``close()`` (the process pool) is closed at the end. The driver is always
+    closed; the log is the caller's to close. Raises
+    FlightError for connection and preflight failures (after closing the driver).
+    """
+    interrupt = interrupt or Interrupt()
+    fs = mission.failsafe
+    phases: list[str] = []
+
+    # The flight clock is the driver's (a simulated device's clock exists only once it
+    # booted, i.e. after the connection); run time 0 is the end of the connection.
+    t0 = math.nan
+
+    def now() -> float:
+        return 0.0 if not math.isfinite(t0) else driver.clock.now() - t0
+
+    def enter(phase: Phase) -> None:
+        phases.append(phase.value)
+        log.event(now(), "info", f"phase {phase.value}")
+        if on_phase is not None:
+            on_phase(phase.value)
+
+    loop: FlightLoop | None = None
+    runner: AxisRunner | None = None
+    info: PreflightInfo | None = None
+    armed = False
+    try:
+        enter(Phase.CONNECT)
+        try:
+            driver.connect(fs.connect_timeout_s)
+        except FlightError as exc:
+            log.event(now(), "error", str(exc))
+            raise
+        clock = driver.clock
+        t0 = clock.now()
+        enter(Phase.PREFLIGHT)
+        info = driver.preflight(fs.estimator_timeout_s)
+        log.event(
+            now(),
+            "info",
+            f"preflight: battery {info.battery_v:.2f} V, lighthouse status "
+            f"{info.lighthouse_status}, estimator converged {info.estimator_converged} "
+            f"in {info.estimator_settle_s:.2f} s",
+        )
+        problems = []
+        if math.isfinite(info.battery_v) and info.battery_v < fs.min_preflight_battery_v:
+            problems.append(
+                f"battery {info.battery_v:.2f} V is below failsafe.min_preflight_battery_v = "
+                f"{fs.min_preflight_battery_v} V; charge or swap it"
+            )
+        if not info.estimator_converged:
+            problems.append(
+                f"the position estimate did not converge within failsafe.estimator_timeout_s = "
+                f"{fs.estimator_timeout_s} s; check the Lighthouse base stations"
+            )
+        if fs.require_lighthouse and info.lighthouse_status != 2:
+            problems.append(
+                f"Lighthouse status is {info.lighthouse_status} (2 = data reaching the "
+                "estimator); check the deck and the base stations"
+            )
+        pose = driver.latest_pose()
+        if pose is None:
+            problems.append("no pose sample arrived from the stateEstimate log block")
+        elif not mission.geofence.contains(pose.position):
+            problems.append(
+                f"the vehicle is at {np.round(pose.position, 3).tolist()} m, outside the "
+                f"geofence ({mission.geofence.violation(pose.position)}); move it inside"
+            )
+        if problems:
+            text = "preflight failed: " + "; ".join(problems)
+            log.event(now(), "error", text)
+            raise FlightError(text)
+        assert pose is not None
+        plan = mission_plan(mission, pose.position, horizon)
+        controlled = AXES if mission.command_mode is CommandMode.THRUST else (Axis.X, Axis.Y)
+        runner = make_runner({a: plan.buffers[AXES.index(a)] for a in controlled})
+        enter(Phase.ARM)
+        driver.arm()
+        armed = True
+        loop = FlightLoop(
+            mission=mission,
+            driver=driver,
+            clock=driver.clock,
+            runner=runner,
+            horizon=horizon,
+            log=log,
+            t0=t0,
+            interrupt=interrupt,
+            status=status,
+        )
+        loop.run(plan)
+        phases.extend(loop.phases_reached)
+    finally:
+        if armed:
+            try:
+                driver.stop_motors()
+                driver.disarm()
+                log.event(now(), "info", "phase disarm")
+            except Exception as exc:  # noqa: BLE001 - closing must go on
+                log.event(now(), "warning", f"disarm failed: {exc}")
+        driver.close()
+        log.event(now(), "info", "phase close")
+        close = getattr(runner, "close", None)
+        if close is not None:
+            close()
+    assert loop is not None
+    return FlightResult(
+        completed=loop.failsafe is None,
+        failsafe=loop.failsafe,
+        records=loop.records,
+        stats=loop.stats,
+        preflight=info,
+        phases_reached=tuple(phases),
+        battery_v=loop.battery.value,
+    )

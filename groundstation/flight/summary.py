@@ -1,0 +1,101 @@
+"""The end-of-flight summary: DESIGN.md §6 metrics over the track phase, and the loop timing.
+
+Metrics come from groundstation.metrics.metrics_from_records (the same
+function and JSON as ``sim``), with each sample weighted by its measured
+period ``t_k - t_{k-1}`` (asynchronous flight). Jitter is the period error
+``(t_k - t_{k-1}) - Ts`` of the tick start times over the whole flight.
+"""
+
+from __future__ import annotations
+
+import logging
+from typing import Any
+
+from groundstation.flight.loop import FlightResult
+from groundstation.metrics import RunMetrics, metrics_from_records
+from groundstation.mission import Mission
+
+logger = logging.getLogger(__name__)
+
+
+def flight_metrics(mission: Mission, result: FlightResult, *, uri: str) -> RunMetrics:
+    """The metrics JSON of a flight, over the track phase (``model = "flight"``)."""
+    traj = mission.trajectory.trajectory
+    jitter = result.stats.jitter()
+    extra: dict[str, Any] = {
+        "mission": mission.name,
+        "uri": uri,
+        "command_mode": mission.command_mode.value,
+        "completed": result.completed,
+        "failsafe": None if result.failsafe is None else result.failsafe.reason.value,
+        "control_actions_total": result.stats.control_actions,
+        "skipped_deadlines": result.stats.skipped_deadlines,
+        "overruns_total": result.stats.overruns,
+        "jitter_median_ms": jitter["median_ms"],
+        "jitter_p99_ms": jitter["p99_ms"],
+        "jitter_max_ms": jitter["max_ms"],
+    }
+    return metrics_from_records(
+        result.records,
+        controller=mission.controller.kind.value,
+        model="flight",
+        trajectory=traj.name,
+        omega=traj.omega,
+        preset=mission.controller.options.preset,
+        phases=("track",),
+        extra=extra,
+    )
+
+
+def summary_table(mission: Mission, result: FlightResult, metrics: RunMetrics) -> Any:
+    """A rich Table of the flight: per-axis ISE/E/J, N_s, compute, jitter, outcome."""
+    from rich.table import Table
+
+    outcome = (
+        "completed"
+        if result.completed
+        else f"failsafe: {result.failsafe.reason.value}"
+        if result.failsafe
+        else "ended"
+    )
+    table = Table(
+        title=f"{mission.name} · {metrics.controller} · {mission.command_mode.value} · {outcome}"
+    )
+    table.add_column("axis")
+    for col in ("ISE (m²s)", "E (m²/s³)", "J", "not OK", "violations"):
+        table.add_column(col, justify="right")
+    for axis, a in metrics.per_axis.items():
+        table.add_row(
+            axis,
+            f"{a.ISE:.4f}",
+            f"{a.E:.2f}",
+            f"{a.J:.3f}",
+            str(a.infeasible_steps),
+            str(a.constraint_violations),
+        )
+    table.add_row(
+        "total",
+        f"{metrics.ISE:.4f}",
+        f"{metrics.E:.2f}",
+        f"{metrics.J:.3f}",
+        str(metrics.infeasible_steps),
+        str(metrics.constraint_violations),
+        style="bold",
+    )
+    return table
+
+
+def summary_lines(result: FlightResult, metrics: RunMetrics) -> list[str]:
+    """The timing and counters below the table."""
+    c = metrics.compute
+    j = result.stats.jitter()
+    return [
+        f"track phase: {metrics.steps} steps over {metrics.duration_s:.2f} s, "
+        f"N_s = {metrics.control_actions} control actions sent, overruns {metrics.overruns}",
+        f"whole flight: {result.stats.control_actions} control actions, "
+        f"{result.stats.overruns} overruns, {result.stats.skipped_deadlines} deadlines skipped",
+        f"compute per cascade step (track): mean {c.mean_ms:.3f} ms, median {c.median_ms:.3f} ms, "
+        f"p99 {c.p99_ms:.3f} ms, max {c.max_ms:.3f} ms, total {c.total_s:.3f} s",
+        f"loop period error: median {j['median_ms']:.3f} ms, p99 {j['p99_ms']:.3f} ms, "
+        f"max {j['max_ms']:.3f} ms over {j['periods']} periods",
+    ]
