@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import logging
 import math
+import os
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
@@ -205,6 +206,7 @@ class PaperBench:
     isolations: dict[str, SimResult] = field(default_factory=dict)
     errors: dict[str, str] = field(default_factory=dict)
     run_wall_s: dict[str, float] = field(default_factory=dict)  # [s] each run incl. design
+    load_average: dict[str, tuple[float, float, float]] = field(default_factory=dict)
 
 
 def _factory_with(lp_method: str) -> Callable[..., Any] | None:
@@ -233,6 +235,7 @@ def run_paper_bench(
     options = options if options is not None else ControllerOptions()
     dur = duration_s if duration_s is not None else (4.0 if quick else 60.0)
     bench = PaperBench(duration_s=dur, quick=quick)
+    bench.load_average["start"] = _loadavg()
 
     def one(key: str, cfg: SimConfig, lp_method: str = "auto") -> SimResult | None:
         if on_run is not None:
@@ -272,7 +275,39 @@ def run_paper_bench(
             res = one(f"isolation/{iso.name}", cfg, iso.lp_method)
             if res is not None:
                 bench.isolations[iso.name] = res
+    bench.load_average["end"] = _loadavg()
     return bench
+
+
+def _loadavg() -> tuple[float, float, float]:
+    try:
+        return tuple(round(v, 2) for v in os.getloadavg())  # type: ignore[return-value]
+    except OSError:
+        return (math.nan, math.nan, math.nan)
+
+
+def mpcmb_trend(bench: PaperBench) -> list[str]:
+    """Does the paper's MPCMB trend (higher ISE, lower E than MPC) appear, per weighting?"""
+    mpc = bench.results.get("planar-0.6", {}).get("mpc")
+    if mpc is None:
+        return []
+    runs = {"scaled (default)": bench.results.get("planar-0.6", {}).get("mpcmb")}
+    runs["tied"] = bench.isolations.get("mpcmb-tied")
+    runs["unscaled"] = bench.isolations.get("mpcmb-unscaled")
+    out = []
+    for name, r in runs.items():
+        if r is None:
+            continue
+        m, b = r.metrics, mpc.metrics
+        verdict = "appears" if (m.ISE > b.ISE and m.E < b.E) else "does not appear"
+        if m.infeasible_steps:
+            verdict += " only because the QP turns infeasible and the run stops tracking"
+        out.append(
+            f"- MPCMB {name}: ISE {m.ISE:.3f} vs MPC {b.ISE:.3f} ({_diff(m.ISE, b.ISE)}), "
+            f"E {m.E:.1f} vs {b.E:.1f} ({_diff(m.E, b.E)}), {m.infeasible_steps} infeasible "
+            f"steps: the paper's trend (higher ISE, lower E) {verdict}."
+        )
+    return out
 
 
 # -- report ---------------------------------------------------------------------------
@@ -479,7 +514,7 @@ def differences(bench: PaperBench) -> list[str]:
                     why = (
                         f"not the same quantity: a perfect tracker of this reference already "
                         f"needs E = Ts Σ‖p̈̄‖² = {floors[sc.name]:.1f}, far above the paper's "
-                        f"{_fmt(theirs)}; the paper's 3D E cannot be Ts Σ u² in m²/s⁴."
+                        f"{_fmt(theirs)}; the paper's 3D E cannot be Ts Σ u² with u in m/s²."
                     )
                 elif sc.model == "3d":
                     why = (
@@ -577,6 +612,7 @@ def to_json(bench: PaperBench, options: ControllerOptions) -> dict[str, Any]:
         "isolations": {k: r.metrics.to_json() for k, r in bench.isolations.items()},
         "orderings_planar_0.6": orderings(bench),
         "run_wall_s": bench.run_wall_s,
+        "load_average": bench.load_average,
         "errors": bench.errors,
     }
 
@@ -705,6 +741,10 @@ def render_report(
         o = orderings(bench)
         lines += ["### The paper's orderings on our planar ω = 0.6 numbers", ""]
         lines += [f"- `{k}`: {v}" for k, v in o.items()] + [""]
+        trend = mpcmb_trend(bench)
+        if trend:
+            lines += ["### The paper's MPCMB trend, per stage weighting (planar ω = 0.6)", ""]
+            lines += trend + [""]
     if "planar-0.6" in bench.results:
         lines += ["### J split into its terms, planar ω = 0.6", ""]
         lines += j_table(bench) + [""]
@@ -724,6 +764,10 @@ def render_report(
         "interpolation LPs use an exact 2-D closed form and the QPs a condensed problem solved "
         "by daqp (fast path: unconstrained optimum when feasible). The isolation runs "
         "`eic-highs`, `mpcmb-cvxpy` and `mpc-cvxpy-3s` measure generic solvers on this machine.",
+        "",
+        "The machine has 2 cores shared with other jobs (load average at start / end: "
+        f"{bench.load_average.get('start')} / {bench.load_average.get('end')}); medians are "
+        "robust to that, maxima and p99 are dominated by scheduling.",
         "",
         "## Isolation runs",
         "",
