@@ -65,6 +65,9 @@ DAQP_PRIMAL_TOL = 1e-9
 """daqp's primal feasibility tolerance. DESIGN.md §9: the default 1e-6 moved u_0 by 1e-2 when
 the active set changed; 1e-9 did not."""
 
+_DAQP_ACTIVE = 1  # daqp constraint-state bits (the ``sense`` array)
+_DAQP_LOWER = 2
+
 FEASIBILITY_TOL = 1e-9
 """Slack [same units as the constraint] with which a candidate plan is accepted as feasible
 (the solver's own primal tolerance)."""
@@ -365,6 +368,7 @@ class BoxQpSolver:
             raise DesignError(f"daqp could not set up the MPC QP (exitflag {flag})")
         for model in (self._bounds, self._full):
             model.settings = {"primal_tol": DAQP_PRIMAL_TOL, "iter_limit": 5000}
+        self._sense_u = np.zeros(n, dtype=np.int32)
         self._lo = np.empty(n + self.m_x)
         self._hi = np.empty(n + self.m_x)
 
@@ -381,9 +385,22 @@ class BoxQpSolver:
         lo_x: NDArray[np.float64],
         hi_x: NDArray[np.float64],
         state_delta: StateDelta,
+        guess_working_set: bool = False,
     ) -> QpResult:
-        """Stages 2 and 3 (the caller has checked stage 1); ``state_delta(δ) = Γ_x δ``."""
-        self._bounds.update(bupper=hi_u, blower=lo_u)
+        """Stages 2 and 3 (the caller has checked stage 1); ``state_delta(δ) = Γ_x δ``.
+
+        ``guess_working_set``: start the input-box solve from the bounds that ``m*`` violates
+        (the clipped unconstrained plan) instead of daqp's last working set; better when that
+        set is stale (the previous steps needed no QP).
+        """
+        if guess_working_set:
+            sense = self._sense_u
+            sense[:] = 0
+            sense[hi_u < 0.0] = _DAQP_ACTIVE
+            sense[lo_u > 0.0] = _DAQP_ACTIVE | _DAQP_LOWER
+            self._bounds.update(bupper=hi_u, blower=lo_u, sense=sense)
+        else:
+            self._bounds.update(bupper=hi_u, blower=lo_u)
         delta, _, flag, info = self._bounds.solve()
         iterations = int(info["iterations"])
         if flag >= 1:
@@ -490,9 +507,11 @@ class ExactBoxMpc:
         idx = problem.sample_index
         contiguous = bool(np.array_equal(idx, np.arange(idx.shape[0])))
         self._ref_slice = slice(0, idx.shape[0]) if contiguous else None
+        self._qp_last_step = False  # did the previous step need the QP (daqp's set is fresh)?
 
     def reset(self) -> None:
         self._solver.reset()
+        self._qp_last_step = False
 
     def _refs(self, window: NDArray[np.float64]) -> NDArray[np.float64]:
         if window.shape[0] < self.horizon:
@@ -512,6 +531,7 @@ class ExactBoxMpc:
         umax = self._u_max
         Xs = X[1:].reshape(-1)
         if np.max(np.abs(m)) <= umax and np.all(Xs <= self._x_hi) and np.all(Xs >= -self._x_hi):
+            self._qp_last_step = False
             return m, X, None
         result = self._solver.solve(
             lo_u=-umax - m,
@@ -519,7 +539,9 @@ class ExactBoxMpc:
             lo_x=-self._x_hi - Xs,
             hi_x=self._x_hi - Xs,
             state_delta=self._state_delta,
+            guess_working_set=not self._qp_last_step,
         )
+        self._qp_last_step = True
         return m, X, result
 
     def step(self, x: NDArray[np.float64], window: NDArray[np.float64]) -> ControlOutput:
