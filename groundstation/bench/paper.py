@@ -34,6 +34,7 @@ from groundstation.control.controller import (
     MpcmbWeighting,
     PreviewWindow,
 )
+from groundstation.control.model import WeightPreset
 from groundstation.sim.runner import SimConfig, SimResult, simulate
 from groundstation.trajectory import lemniscate
 
@@ -175,6 +176,13 @@ def isolation_runs(base: ControllerOptions) -> tuple[Isolation, ...]:
             "MPC N = 800 by the CVXPY + Clarabel reference formulation, first 3 s only "
             "(the constrained start included): per-step cost of a generic modelling layer.",
             duration_s=3.0,
+        ),
+        Isolation(
+            "eic-printed",
+            "planar-0.6",
+            ControllerKind.EIC,
+            replace(base, preset=WeightPreset.PRINTED),
+            "eIC with the weights printed in the paper instead of the authors' parameter files.",
         ),
         Isolation(
             "eic-parallel",
