@@ -244,3 +244,19 @@ def test_window_rows_matches_the_controller(mpc_y: AxisController) -> None:
     from groundstation.control.mpc import window_rows
 
     assert window_rows(ControllerOptions()) == mpc_y.horizon == 801
+
+
+def test_fast_path_agrees_with_cvxpy_clarabel_on_z(mpc_z: AxisController) -> None:
+    """z (±1.25 m box): the lemniscate start, and a reference above the ceiling for 1 s."""
+    ref = build_mpc(axis_model(Axis.Z), ControllerOptions(reference_solver=True))
+    w = lemniscate_window(Axis.Z, 0, 801)
+    w_high = w.copy()
+    w_high[:100, 0] = 1.5
+    stages = set()
+    for x0, window in ((np.array([-0.5, 0.0]), w), (np.array([0.8, 1.0]), w_high)):
+        pf, pr = mpc_z.plan(x0, window), ref.plan(x0, window)
+        assert pr.outcome is QpOutcome.OPTIMAL and pf.outcome is QpOutcome.OPTIMAL
+        assert abs(pf.moves[0] - pr.moves[0]) <= 1e-6
+        assert pf.cost == pytest.approx(pr.cost, rel=1e-7)
+        stages.add(pf.stage)
+    assert QpStage.FULL in stages
