@@ -11,6 +11,7 @@ from __future__ import annotations
 import json
 import logging
 import signal
+import sys
 import threading
 from datetime import datetime, timezone
 from pathlib import Path
@@ -22,6 +23,9 @@ from groundstation.commands.common import handle_errors
 from groundstation.errors import FlightError, UserInputError
 
 logger = logging.getLogger(__name__)
+
+SWITCH_INTERVAL_S = 0.0005
+"""[s] the interpreter's thread switch interval while flying."""
 
 
 def default_log_path(mission_name: str, directory: Path = Path("logs")) -> Path:
@@ -122,6 +126,11 @@ def _fly(
         return make_axis_set(m.controller.kind, tuple(buffers), opts, buffers, parallel=parallel)
 
     result = None
+    # The loop shares the GIL with cflib's packet thread (and, on mock://, the simulated
+    # Crazyflie's physics thread): a short switch interval bounds how long a woken loop
+    # waits for the interpreter (default 5 ms, half a period).
+    switch_interval = sys.getswitchinterval()
+    sys.setswitchinterval(SWITCH_INTERVAL_S)
     try:
         driver = CflibDriver(uri)
         with LiveStatus(mission_name=m.name, uri=uri, console=console) as status:
@@ -142,6 +151,7 @@ def _fly(
             {k: json.dumps(v) for k, v in doc.items()},
         )
     finally:
+        sys.setswitchinterval(switch_interval)
         if previous is not None:
             signal.signal(signal.SIGINT, previous)
         writer.close()

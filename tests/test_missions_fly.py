@@ -1,0 +1,94 @@
+"""Every shipped mission flies on the simulated Crazyflie through the real cflib stack.
+
+Lock-step (``mock://0?lockstep=1``): simulated time follows the ground
+station's clock, so each flight is deterministic and runs faster than real
+time. The log of every flight must verify and hold every tick of every phase.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from drivers.mock import get_simulated_crazyflie
+from groundstation.cli import app
+from groundstation.flightlog.integrity import verify_log
+from groundstation.flightlog.reader import read_flight_log
+from groundstation.metrics import METRICS_JSON_KEYS
+from groundstation.mission import load_mission
+
+ROOT = Path(__file__).resolve().parent.parent
+MISSIONS = sorted((ROOT / "missions").glob("*.toml"))
+LOCKSTEP = "mock://0?lockstep=1"
+
+
+@pytest.mark.parametrize("path", MISSIONS, ids=lambda p: p.stem)
+def test_shipped_mission_flies(path, tmp_path):
+    log = tmp_path / "flight.mcap"
+    metrics = tmp_path / "m.json"
+    result = CliRunner().invoke(
+        app,
+        ["fly", str(path), "--uri", LOCKSTEP, "--log", str(log), "--metrics", str(metrics)],
+    )
+    assert result.exit_code == 0, result.output
+    assert "completed" in result.stdout and "N_s =" in result.stdout
+
+    mission = load_mission(path)
+    doc = json.loads(metrics.read_text())
+    assert set(METRICS_JSON_KEYS) <= set(doc)
+    assert doc["controller"] == mission.controller.kind.value
+    # One control action per 10 ms tick over the track phase, none lost to overruns.
+    expected = round(mission.trajectory.duration_s / 0.01)
+    assert doc["steps"] == expected
+    assert doc["control_actions"] == expected
+    assert doc["overruns"] == 0
+    if mission.trajectory.duration_s == 30.0:
+        assert doc["control_actions"] >= 2950
+    assert doc["infeasible_steps"] == 0 and doc["constraint_violations"] == 0
+
+    report = verify_log(log)
+    assert report.ok and report.complete, report.problems
+    flight = read_flight_log(log)
+    phases = [s.phase for s in flight.steps]
+    for phase in ("takeoff", "goto", "track", "land"):
+        assert phase in phases
+    assert phases.count("track") == expected
+    assert flight.mission_text == path.read_text()
+    assert any("motors stopped" in e.text for e in flight.events)
+
+    # The vehicle ended on the floor with its motors off, near the trajectory's end.
+    sim = get_simulated_crazyflie(0)
+    quad = sim.quad
+    assert quad._p[2] < 0.1
+    sp = quad.controller.setpoint
+    assert sp.kind.value == "stop" or (sp.kind.value == "rpyt" and sp.thrust_pwm == 0.0)
+    assert not sim.supervisor.armed
+    end = mission.trajectory.sample(mission.trajectory.times()[-1:])[0][0]
+    assert np.linalg.norm(np.asarray(quad._p[:2]) - end[:2]) < 0.15
+
+
+def test_tracking_error_is_small_on_the_lab_lemniscate(tmp_path):
+    """eIC in thrust mode keeps the track-phase RMS position error below 5 cm."""
+    path = ROOT / "missions" / "lab_lemniscate_eic.toml"
+    metrics = tmp_path / "m.json"
+    result = CliRunner().invoke(
+        app,
+        [
+            "fly",
+            str(path),
+            "--uri",
+            LOCKSTEP,
+            "--log",
+            str(tmp_path / "l.mcap"),
+            "--metrics",
+            str(metrics),
+        ],
+    )
+    assert result.exit_code == 0, result.output
+    doc = json.loads(metrics.read_text())
+    rms = (doc["ISE"] / doc["duration_s"]) ** 0.5  # ISE = Σ w e², summed over x, y, z
+    assert rms < 0.05
