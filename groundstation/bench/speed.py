@@ -23,6 +23,7 @@ the persistent process pool (``groundstation.axis_pool``) and timed the same way
 from __future__ import annotations
 
 import logging
+import os
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
 from typing import Any
@@ -129,6 +130,7 @@ class KindSpeed:
     reference_solver: str | None
     reference_step: TimingStats | None  # Σ over axes at each sampled step
     parallel: RunSpeed | None
+    load_average: float  # 1-min load average when the run started (2 cores here)
 
     @property
     def ratio(self) -> float:
@@ -160,6 +162,7 @@ class KindSpeed:
             "overruns": self.serial.overruns,
             "ISE": self.serial.ISE,
             "E": self.serial.E,
+            "load_average_1min": self.load_average,
             "per_axis": {
                 a.axis.value: {
                     "median_us": a.fast.median_us,
@@ -247,7 +250,8 @@ def bench_kind(
     """Time one controller kind (module docstring)."""
     opts = options if options is not None else ControllerOptions()
     say = progress if progress is not None else (lambda _msg: None)
-    say(f"{kind.value}: simulating {steps} steps")
+    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
+    say(f"{kind.value}: simulating {steps} steps (load average {load:.2f})")
     result, traj, serial = _run(kind, steps, opts, parallel=False)
     K = result.steps
     ok = ControlStatus.OK
@@ -289,6 +293,7 @@ def bench_kind(
         reference_solver=solver,
         reference_step=ref_step,
         parallel=par,
+        load_average=float(load),
     )
 
 

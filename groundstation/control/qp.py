@@ -421,10 +421,10 @@ class BoxQpSolver:
         iterations += int(info["iterations"])
         if flag >= 1:
             outcome = QpOutcome.OPTIMAL
-        elif flag == -1:
-            outcome = QpOutcome.INFEASIBLE
         else:
-            outcome = QpOutcome.FAILED
+            outcome = QpOutcome.INFEASIBLE if flag == -1 else QpOutcome.FAILED
+            # A working set that certified infeasibility is no warm start for the next step.
+            self._full.update(sense=np.zeros(self.n + self.m_x, dtype=np.int32))
         return QpResult(np.asarray(delta), outcome, QpStage.FULL, iterations, int(flag))
 
 
