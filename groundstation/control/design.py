@@ -136,6 +136,9 @@ def compute_level(model: AxisModel, w: Weights, level: GainLevel, horizon: int) 
 
 def compute_axis_design(model: AxisModel, options: ControllerOptions) -> AxisDesign:
     """The three levels of one axis (no cache)."""
+    import scipy.linalg  # noqa: F401  imported here so that no set's time includes the import
+    import scipy.optimize  # noqa: F401
+
     t0 = time.perf_counter()
     levels = {
         level: compute_level(

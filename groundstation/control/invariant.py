@@ -114,7 +114,7 @@ def _mpi_polygon(
             g_all = np.concatenate(bounds)
             used = np.unique(labels)
             logger.debug("polygon MPI: %d iterations, %d facets", t, used.size)
-            return Polytope(F_all[used], g_all[used])
+            return Polytope._with_vertices(F_all[used], g_all[used], verts)
     raise _not_converged(max_iterations)
 
 

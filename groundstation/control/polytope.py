@@ -84,6 +84,17 @@ class Polytope:
         return cls(np.vstack([eye, -eye]), np.concatenate([hi_a, -lo_a]))
 
     @classmethod
+    def _with_vertices(
+        cls, F: NDArray[np.float64], g: NDArray[np.float64], vertices: NDArray[np.float64]
+    ) -> Polytope:
+        """A 2-D polytope whose vertex list (counter-clockwise) is already known exactly."""
+        P = cls(F, g)
+        v = np.ascontiguousarray(vertices, dtype=float)
+        v.setflags(write=False)
+        P.__dict__["_vertices"] = v  # primes the cached_property
+        return P
+
+    @classmethod
     def from_vertices_2d(cls, vertices: ArrayLike) -> Polytope:
         """The convex polygon with the given vertices in counter-clockwise order."""
         v = np.asarray(vertices, dtype=float)
