@@ -55,12 +55,19 @@ def metrics_of_log(log: Any) -> Any:
 
 
 def recorded_metrics(log: Any) -> dict[str, Any] | None:
-    """The metrics JSON the run stored at its end (metadata ``metrics``, key ``json``), if any."""
-    text = log.metadata.get("metrics", {}).get("json")
-    if not text:
+    """The metrics JSON the run stored at its end (metadata record ``metrics``), if any.
+
+    Two layouts are read: the whole document under key ``json``
+    (``FlightLogWriter.write_metrics``), or one JSON value per top-level key.
+    """
+    record = log.metadata.get("metrics")
+    if not record:
         return None
     try:
-        value = json.loads(text)
+        if "json" in record:
+            value = json.loads(record["json"])
+        else:
+            value = {k: json.loads(v) for k, v in record.items()}
     except json.JSONDecodeError:
         return None
     return value if isinstance(value, dict) else None
