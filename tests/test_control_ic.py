@@ -168,10 +168,11 @@ def test_regulation_from_the_low_set_respects_constraints_and_converges(
             assert np.all(np.diff(cs) <= 1e-9)
 
 
+@pytest.mark.parametrize("axis", AXES)
 @pytest.mark.parametrize("cls", [IcController, EicController])
-def test_regulation_inputs_need_no_saturation(cls: type) -> None:
+def test_regulation_inputs_need_no_saturation(axis: Axis, cls: type) -> None:
     """From Ω_l the interpolated input is a convex combination of admissible inputs."""
-    d = design(Axis.Y)
+    d = design(axis)
     ctrl = cls(d)
     A, B = d.model.A, d.model.B.reshape(-1)
     window = np.zeros((N, 2))
