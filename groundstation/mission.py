@@ -156,7 +156,7 @@ class FailsafeSpec:
     estimator_timeout_s: float  # [s] bound on the estimator convergence
     require_lighthouse: bool  # refuse to fly without Lighthouse data (radio:// only)
     geofence_margin_m: float  # [m] validation keeps the planned path this far inside
-    blind_landing_s: float  # [s] open-loop descent when the pose is lost (THRUST mode)
+    blind_landing_s: float  # [s] blind landing: reduced thrust after the planned touchdown
 
 
 @dataclass(frozen=True)
@@ -514,7 +514,7 @@ def parse_mission(text: str, source: str = "<string>") -> Mission:
         ),
         require_lighthouse=_bool(fs, "require_lighthouse", w, default=False),
         geofence_margin_m=_float(fs, "geofence_margin_m", w, default=0.05, lo=0.0, hi=1.0),
-        blind_landing_s=_float(fs, "blind_landing_s", w, default=3.0, lo=0.0, hi=10.0),
+        blind_landing_s=_float(fs, "blind_landing_s", w, default=1.0, lo=0.0, hi=10.0),
     )
     mission = Mission(
         name=name,

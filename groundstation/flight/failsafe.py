@@ -14,10 +14,9 @@ landing is impossible, with an event in the log and a non-zero exit:
 
 The safety controller is the setpoint LQR ``u = sat(-K (x - x̄_k))`` with the
 high-gain weights of the axis (a closed form that cannot fail). The blind
-landing holds a level attitude and ramps the thrust from ``0.95 m g`` to
-``0.75 m g`` over ``blind_landing_s`` (thrust mode), or ramps the z-distance
-height down at the descent speed (the firmware keeps holding it); then the
-motors stop.
+landing holds a level attitude and descends open loop at about the descent
+speed from the last known height (see :func:`blind_landing_command`); then
+the motors stop.
 """
 
 from __future__ import annotations
@@ -123,19 +122,42 @@ def blind_landing_command(
     *,
     mode: CommandMode,
     elapsed_s: float,
-    duration_s: float,
+    settle_s: float,
     mass_kg: float,
     z_start: float,
     descent_speed: float,
 ) -> Command | None:
-    """The open-loop landing command ``elapsed_s`` into a blind landing (None: stop motors)."""
-    if elapsed_s >= duration_s:
-        return None
+    """The open-loop landing command ``elapsed_s`` into a blind landing (None: stop motors).
+
+    Thrust mode, with v = descent_speed and the last known height z₀:
+    ``0.9 m g`` for ``t₁ = v / (0.1 g)`` (reaching about v downwards), then
+    ``m g`` (coasting) until ``t₂ = t₁ + z₀ / v``, then ``0.85 m g`` for
+    ``settle_s`` (touch down and stay down), then stop. Z-distance mode: the
+    height setpoint ramps ``z₀ - v t`` to 0 (the firmware holds it), then
+    ``settle_s`` at 0, then stop. Level attitude and no yaw rate throughout.
+    """
+    v = descent_speed
     if mode is CommandMode.THRUST:
-        frac = elapsed_s / duration_s if duration_s > 0 else 1.0
-        thrust = mass_kg * GRAVITY * (0.95 - 0.20 * frac)
-        return Command(mode=mode, roll=0.0, pitch=0.0, yaw_rate=0.0, thrust=thrust, z=math.nan)
-    z = z_start - descent_speed * elapsed_s
-    if z <= 0.0:
+        t1 = v / (0.1 * GRAVITY)
+        t2 = t1 + max(z_start, 0.0) / v
+        if elapsed_s < t1:
+            frac = 0.9
+        elif elapsed_s < t2:
+            frac = 1.0
+        elif elapsed_s < t2 + settle_s:
+            frac = 0.85
+        else:
+            return None
+        return Command(
+            mode=mode,
+            roll=0.0,
+            pitch=0.0,
+            yaw_rate=0.0,
+            thrust=frac * mass_kg * GRAVITY,
+            z=math.nan,
+        )
+    t_down = max(z_start, 0.0) / v
+    if elapsed_s >= t_down + settle_s:
         return None
+    z = max(z_start - v * elapsed_s, 0.0)
     return Command(mode=mode, roll=0.0, pitch=0.0, yaw_rate=0.0, thrust=math.nan, z=z)

@@ -367,7 +367,7 @@ class FlightLoop:
                 command = blind_landing_command(
                     mode=m.command_mode,
                     elapsed_s=t_run - blind_since,
-                    duration_s=fs.blind_landing_s,
+                    settle_s=fs.blind_landing_s,
                     mass_kg=m.limits.mass_kg,
                     z_start=blind_z,
                     descent_speed=m.landing.descent_speed,

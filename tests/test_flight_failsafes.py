@@ -1,0 +1,186 @@
+"""Failure cases of ``groundstation fly``: each ends with the right exit code and a valid log.
+
+All flights use the simulated Crazyflie through the real cflib stack,
+lock-step where timing matters (deterministic, faster than real time).
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from drivers.mock import get_simulated_crazyflie
+from groundstation.cli import app
+from groundstation.flight import status as status_module
+from groundstation.flightlog.integrity import verify_log
+from groundstation.flightlog.reader import read_flight_log
+
+ROOT = Path(__file__).resolve().parent.parent
+HOVER = ROOT / "missions" / "hover.toml"
+LAB = ROOT / "missions" / "lab_lemniscate_eic.toml"
+
+
+def _mission(tmp_path: Path, base: Path, extra: str = "", replace: tuple[str, str] | None = None):
+    text = base.read_text()
+    if replace is not None:
+        assert replace[0] in text
+        text = text.replace(*replace)
+    path = tmp_path / base.name
+    path.write_text(text + extra)
+    return path
+
+
+def _fly(args: list[str]):
+    return CliRunner().invoke(app, ["fly", *args])
+
+
+def _valid_closed_log(path: Path):
+    report = verify_log(path)
+    assert report.ok and report.complete, report.problems
+    return read_flight_log(path)
+
+
+def test_silent_device_times_out(tmp_path):
+    mission = _mission(tmp_path, HOVER, "\n[failsafe]\nconnect_timeout_s = 1.0\n")
+    log = tmp_path / "silent.mcap"
+    started = time.monotonic()
+    result = _fly([str(mission), "--uri", "mock://0?silent=1", "--log", str(log)])
+    elapsed = time.monotonic() - started
+    print(f"silent device: exit {result.exit_code} after {elapsed:.2f} s (timeout 1.0 s)")
+    assert result.exit_code == 1
+    assert "no answer from mock://0?silent=1 within 1 s" in result.stderr
+    assert "Traceback" not in result.output
+    flight = _valid_closed_log(log)
+    assert any(e.level == "error" and "no answer" in e.text for e in flight.events)
+    assert not flight.steps
+
+
+def test_trajectory_outside_the_geofence_is_refused_before_flying(tmp_path):
+    mission = _mission(tmp_path, LAB, replace=("max = [2.0, 1.5, 1.8]", "max = [1.2, 1.5, 1.8]"))
+    log = tmp_path / "never.mcap"
+    result = _fly([str(mission), "--uri", "mock://0?lockstep=1", "--log", str(log)])
+    assert result.exit_code == 2
+    assert "mission field 'trajectory'" in result.stderr and "geofence" in result.stderr
+    assert not log.exists()  # nothing connected, nothing flew, no log to close
+    result = CliRunner().invoke(app, ["missions", "validate", str(mission)])
+    assert result.exit_code == 2
+
+
+@pytest.mark.parametrize(
+    "replace, field",
+    [
+        (('kind = "eic"', 'kind = "lqg"'), "controller.kind"),
+        (("height_m = 0.5", 'height_m = "high"'), "takeoff.height_m"),
+        (("[limits]", "[limits]\nmax_speed = 2.0"), "limits.max_speed"),
+    ],
+)
+def test_malformed_mission_file_names_the_field(tmp_path, replace, field):
+    mission = _mission(tmp_path, LAB, replace=replace)
+    for args in (
+        ["fly", str(mission), "--uri", "mock://0?lockstep=1"],
+        ["missions", "validate", str(mission)],
+    ):
+        result = CliRunner().invoke(app, args)
+        assert result.exit_code == 2
+        assert field in result.stderr
+        assert "Traceback" not in result.output
+
+
+def test_bad_mock_uri_is_a_user_error(tmp_path):
+    result = _fly([str(HOVER), "--uri", "mock://0?loss=2", "--log", str(tmp_path / "x.mcap")])
+    assert result.exit_code == 2
+    assert "loss" in result.stderr
+
+
+def test_geofence_breach_in_flight_lands(tmp_path, monkeypatch):
+    """A 5 m/s gust towards +y mid-hover: stopping takes ≥ v²/(2 g tan 30°) ≈ 2.2 m > 1 m."""
+    original = status_module.LiveStatus.update
+    kicked = {}
+
+    def update(self, snap):
+        original(self, snap)
+        if snap.phase == "track" and "t" not in kicked:
+            kicked.setdefault("t0", snap.t)
+            if snap.t - kicked["t0"] >= 2.0:
+                kicked["t"] = snap.t
+                get_simulated_crazyflie(0).quad._v[1] = 5.0  # the fault: a gust
+
+    monkeypatch.setattr(status_module.LiveStatus, "update", update)
+    log = tmp_path / "breach.mcap"
+    result = _fly([str(HOVER), "--uri", "mock://0?lockstep=1", "--log", str(log)])
+    assert "t" in kicked
+    assert result.exit_code == 1
+    assert "failsafe geofence" in result.stderr
+    flight = _valid_closed_log(log)
+    assert any("failsafe geofence" in e.text for e in flight.events)
+    phases = [s.phase for s in flight.steps]
+    assert phases[-1] == "land" and "track" in phases
+    # It left the fence, came back inside and landed there.
+    lo, hi = flight.geofence()
+    ys = np.array([s.position[1] for s in flight.steps])
+    assert ys.max() > hi[1]
+    quad = get_simulated_crazyflie(0).quad
+    assert quad._p[2] < 0.1
+    assert lo[1] <= quad._p[1] <= hi[1]
+
+
+def test_pose_dropout_beyond_the_limit_lands_blind(tmp_path):
+    uri = "mock://0?lockstep=1&dropout_after_s=9&dropout_s=30"
+    log = tmp_path / "dropout.mcap"
+    result = _fly([str(HOVER), "--uri", uri, "--log", str(log)])
+    assert result.exit_code == 1
+    assert "failsafe stale-pose" in result.stderr
+    flight = _valid_closed_log(log)
+    assert any("failsafe stale-pose" in e.text for e in flight.events)
+    assert flight.steps[-1].phase == "blind-land"
+    quad = get_simulated_crazyflie(0).quad
+    assert quad._p[2] < 0.05 and not quad.crashed
+
+
+def test_short_pose_dropout_within_the_limit_is_ridden_out(tmp_path):
+    """A 0.1 s gap is below failsafe.stale_pose_s = 0.25 s: the flight completes."""
+    uri = "mock://0?lockstep=1&dropout_after_s=9&dropout_s=0.1"
+    result = _fly([str(HOVER), "--uri", uri, "--log", str(tmp_path / "ok.mcap")])
+    assert result.exit_code == 0, result.output
+
+
+def test_sigint_mid_track_lands(tmp_path):
+    log = tmp_path / "sigint.mcap"
+    exe = Path(sys.executable).parent / "groundstation"
+    proc = subprocess.Popen(
+        [str(exe), "fly", str(LAB), "--uri", "mock://0?lockstep=1", "--log", str(log)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        cwd=tmp_path,
+        env={**os.environ, "COLUMNS": "120"},
+    )
+    seen = []
+    try:
+        for line in proc.stderr:
+            seen.append(line)
+            if "phase track" in line:
+                proc.send_signal(signal.SIGINT)
+                break
+        out, err = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    err = "".join(seen) + err
+    assert proc.returncode == 1, err
+    assert "failsafe interrupt" in err
+    assert "Traceback" not in err
+    assert "interrupt" in out  # the summary table says how it ended
+    flight = _valid_closed_log(log)
+    phases = [s.phase for s in flight.steps]
+    assert "track" in phases and phases[-1] == "land"
+    assert phases.count("track") < 3000
+    assert any("failsafe interrupt" in e.text for e in flight.events)
