@@ -31,6 +31,7 @@ import numpy as np
 from groundstation.control.controller import (
     ControllerKind,
     ControllerOptions,
+    ControlStatus,
     MpcmbWeighting,
     PreviewWindow,
 )
@@ -309,7 +310,12 @@ def mpcmb_trend(bench: PaperBench) -> list[str]:
         m, b = r.metrics, mpc.metrics
         verdict = "appears" if (m.ISE > b.ISE and m.E < b.E) else "does not appear"
         if m.infeasible_steps:
-            verdict += " only because the QP turns infeasible and the run stops tracking"
+            ok = list(ControlStatus).index(ControlStatus.OK)
+            first = int(np.argmax(np.any(r.status != ok, axis=1)))
+            verdict += (
+                f"; its QP is infeasible from t = {r.t[first]:.1f} s on "
+                "(saturated fallback) and the run stops tracking"
+            )
         out.append(
             f"- MPCMB {name}: ISE {m.ISE:.3f} vs MPC {b.ISE:.3f} ({_diff(m.ISE, b.ISE)}), "
             f"E {m.E:.1f} vs {b.E:.1f} ({_diff(m.E, b.E)}), {m.infeasible_steps} infeasible "
