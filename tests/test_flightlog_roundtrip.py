@@ -205,3 +205,45 @@ def test_writer_creates_the_log_directory(tmp_path, flight):
     path = tmp_path / "logs" / "deep" / "run.mcap"
     write_synthetic_log(path, steps[:20], events)
     assert len(read_flight_log(path).steps) == 20
+
+
+def test_fsync_needs_a_file_and_works_with_one(tmp_path, flight):
+    steps, _ = flight
+    with pytest.raises(LogFileError, match="fileno"):
+        FlightLogWriter.open(io.BytesIO(), metadata={}, fsync=True)
+    path = tmp_path / "synced.mcap"
+    with FlightLogWriter.open(path, metadata={}, fsync=True, flush_interval_s=0.01) as log:
+        for s in steps[:30]:
+            log.write_step(s)
+    assert len(read_flight_log(path).steps) == 30
+
+
+def test_metrics_stored_one_json_value_per_key_are_read_back(flight):
+    """The layout `fly` uses: metadata ``metrics`` = {key: json.dumps(value)}."""
+    import json
+
+    from groundstation.commands.logs import recorded_metrics
+
+    steps, _ = flight
+    doc = metrics_from_records(steps, controller="eic", model="m", trajectory="t").to_json()
+    buf = io.BytesIO()
+    with FlightLogWriter.open(buf, metadata={}) as log:
+        log.add_metadata("metrics", {k: json.dumps(v) for k, v in doc.items()})
+    assert recorded_metrics(read_flight_log(buf.getvalue())) == json.loads(json.dumps(doc))
+
+
+def test_a_foreign_mcap_is_read_as_topics_without_steps_and_a_clash_is_refused():
+    from foxglove_schemas_protobuf.Log_pb2 import Log
+    from mcap_protobuf.writer import Writer
+
+    buf = io.BytesIO()
+    with Writer(buf) as w:
+        w.write_message("/rosout", Log(message="hello"), log_time=1, publish_time=1)
+    log = read_flight_log(buf.getvalue())
+    assert [(t.topic, t.messages) for t in log.topics] == [("/rosout", 1)]
+    assert log.steps == () and log.complete
+    clash = io.BytesIO()
+    with Writer(clash) as w:
+        w.write_message("/timing", Log(message="not timing"), log_time=1, publish_time=1)
+    with pytest.raises(LogFileError, match="not a groundstation flight log"):
+        read_flight_log(clash.getvalue())

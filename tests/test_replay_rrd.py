@@ -110,3 +110,19 @@ def test_replay_option_errors_are_user_errors(saved, tmp_path):
     assert suffix.exit_code == 2 and ".rrd" in suffix.output
     missing = runner.invoke(app, ["replay", str(tmp_path / "x.mcap"), "--save", "a.rrd"])
     assert missing.exit_code == 2 and "does not exist" in missing.output
+
+
+def test_a_log_without_steps_replays_to_a_valid_rrd(tmp_path):
+    from rerun.chunk import RrdReader
+
+    from groundstation.flightlog import FlightLogWriter
+
+    log = tmp_path / "empty.mcap"
+    with FlightLogWriter.open(log, metadata={"mission": "none"}) as w:
+        w.event(0.0, "error", "connect timeout")
+    rrd = tmp_path / "empty.rrd"
+    result = runner.invoke(app, ["replay", str(log), "--save", str(rrd)])
+    assert result.exit_code == 0, result.output
+    chunks = RrdReader(rrd).stream().to_chunks()
+    assert sum(c.num_rows for c in chunks if c.entity_path == "/events" and not c.is_static) == 1
+    assert not any(c.entity_path == "/world/trail" for c in chunks)

@@ -269,6 +269,14 @@ class FlightLogWriter:
             owns = True
         else:
             stream, owns = target, False
+            if fsync:
+                try:
+                    stream.fileno()
+                except (AttributeError, OSError) as exc:
+                    raise LogFileError(
+                        "fsync=True needs a stream backed by a file (one with fileno()); "
+                        "pass a path, or fsync=False"
+                    ) from exc
         try:
             return cls(
                 stream,
