@@ -225,3 +225,11 @@ def test_wrong_window_shape_is_a_clear_user_error() -> None:
     ctrl = IcController(design(Axis.Y))
     with pytest.raises(UserInputError, match=r"expected \(800, 2\)"):
         ctrl.step(np.zeros(2), np.zeros((799, 2)))
+
+
+@pytest.mark.parametrize("cls", [LqrTracker, IcController, EicController])
+@pytest.mark.parametrize("shape", [(799, 2), (800, 3), (1600,)])
+def test_every_controller_rejects_a_misshaped_window(cls: type, shape: tuple) -> None:
+    ctrl = cls(design(Axis.Z))
+    with pytest.raises(UserInputError, match="reference window has shape"):
+        ctrl.step(np.array([0.5, 0.0]), np.zeros(shape))

@@ -45,6 +45,7 @@ class EicController:
         high, med, low = design.high, design.medium, design.low
         self.design = design
         self.horizon = window_rows_for(opts.horizon, opts.preview_window)
+        self._window_shape = (self.horizon, 2)
         self._kh0, self._kh1 = (float(v) for v in high.K)
         self._km0, self._km1 = (float(v) for v in med.K)
         self._kl0, self._kl1 = (float(v) for v in low.K)
@@ -65,19 +66,15 @@ class EicController:
 
     def step(self, x: NDArray[np.float64], window: NDArray[np.float64]) -> ControlOutput:
         t0 = time.perf_counter()
-        w = window.ravel()
-        try:
-            p_h = float(self._gain_h @ w)
-        except ValueError:
+        if window.shape != self._window_shape:
             check_window(window, self.horizon)
-            raise
         x = np.asarray(x, dtype=float)
         x0, x1 = float(x[0]), float(x[1])
         xbar = window[0]
         u_max = self._u_max
         e = x - xbar
         if (self._Fh @ e <= self._gh).all():
-            u = p_h - self._kh0 * x0 - self._kh1 * x1
+            u = float(self._gain_h @ window.ravel()) - self._kh0 * x0 - self._kh1 * x1
             u = min(max(u, -u_max), u_max)
             return ControlOutput(u, ControlStatus.OK, 0.0, EicBranch.HIGH, time.perf_counter() - t0)
         xb0, xb1 = float(xbar[0]), float(xbar[1])
@@ -85,6 +82,7 @@ class EicController:
         if (self._Fm @ e <= self._gm).all():
             res = self._lp_mh.solve(x, xbar, xbar)
             if res.feasible:
+                p_h = float(self._gain_h @ window.ravel())
                 c = res.c
                 r0, r1 = float(res.r[0]), float(res.r[1])
                 u = (

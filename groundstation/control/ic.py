@@ -44,6 +44,7 @@ class IcController:
         high, low = design.high, design.low
         self.design = design
         self.horizon = window_rows_for(opts.horizon, opts.preview_window)
+        self._window_shape = (self.horizon, 2)
         self._kh0, self._kh1 = (float(v) for v in high.K)
         self._kl0, self._kl1 = (float(v) for v in low.K)
         self._gain_h = flat_preview_gain(high.preview, opts.preview_window)
@@ -59,12 +60,10 @@ class IcController:
 
     def step(self, x: NDArray[np.float64], window: NDArray[np.float64]) -> ControlOutput:
         t0 = time.perf_counter()
-        w = window.ravel()
-        try:
-            p_h = float(self._gain_h @ w)
-        except ValueError:
+        if window.shape != self._window_shape:
             check_window(window, self.horizon)
-            raise
+        w = window.ravel()
+        p_h = float(self._gain_h @ w)
         x0, x1 = float(x[0]), float(x[1])
         xbar = window[0]
         u_max = self._u_max

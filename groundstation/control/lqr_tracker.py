@@ -44,7 +44,7 @@ def flat_preview_gain(L: NDArray[np.float64], preview_window: PreviewWindow) -> 
 
 
 def check_window(window: NDArray[np.float64], rows: int) -> None:
-    """Raise a clear error for a window of the wrong shape (called only when a dot fails)."""
+    """Raise a clear error if ``window`` is not (rows, 2)."""
     shape = np.shape(window)
     if shape != (rows, 2):
         raise UserInputError(
@@ -63,6 +63,7 @@ class LqrTracker:
         high = design.high
         self.design = design
         self.horizon = window_rows_for(opts.horizon, opts.preview_window)
+        self._window_shape = (self.horizon, 2)
         self._k0, self._k1 = (float(v) for v in high.K)
         self._gain = flat_preview_gain(high.preview, opts.preview_window)
         self._u_max = float(design.model.u_max)
@@ -72,11 +73,9 @@ class LqrTracker:
 
     def step(self, x: NDArray[np.float64], window: NDArray[np.float64]) -> ControlOutput:
         t0 = time.perf_counter()
-        try:
-            p = float(self._gain @ window.ravel())
-        except ValueError:
+        if window.shape != self._window_shape:
             check_window(window, self.horizon)
-            raise
+        p = float(self._gain @ window.ravel())
         u = p - self._k0 * float(x[0]) - self._k1 * float(x[1])
         u = min(max(u, -self._u_max), self._u_max)
         return ControlOutput(
