@@ -247,3 +247,22 @@ def test_a_foreign_mcap_is_read_as_topics_without_steps_and_a_clash_is_refused()
         w.write_message("/timing", Log(message="not timing"), log_time=1, publish_time=1)
     with pytest.raises(LogFileError, match="not a groundstation flight log"):
         read_flight_log(clash.getvalue())
+
+
+def test_an_event_before_a_stall_reaches_the_stream_without_further_writes():
+    """The timer thread flushes pending data when the writer goes quiet."""
+    import time
+
+    buf = io.BytesIO()
+    log = FlightLogWriter.open(buf, metadata={}, flush_interval_s=0.05, background_flush=True)
+    try:
+        log.event(0.0, "info", "connecting")
+        deadline = time.monotonic() + 10.0
+        events = ()
+        while time.monotonic() < deadline and not events:
+            time.sleep(0.02)
+            events = read_flight_log(buf.getvalue(), allow_damaged=True).events
+        assert [e.text for e in events] == ["connecting"]
+    finally:
+        log.close()
+    assert scan_mcap(buf.getvalue()).complete

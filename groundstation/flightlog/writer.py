@@ -26,9 +26,11 @@ metres, …), ``versions`` (package, cflib, numpy, mcap, protobuf, Python) and
 Crash tolerance: the open chunk is closed and handed to the operating system
 (``Writer.flush``) at least every ``flush_interval_s`` of the writer's clock,
 checked on every write, so a process killed by SIGKILL loses at most the last
-interval plus one step; ``fsync=True`` also survives a power cut, at the cost of
-a disk sync per interval. A file cut off this way has no summary and footer;
-``groundstation logs recover`` rewrites it into a complete one.
+interval plus one step. When writes stop (a stall, a hang in preflight), a timer
+thread flushes what is pending within 1.5 intervals. ``fsync=True`` also survives
+a power cut, at the cost of a disk sync per interval. A file cut off this way has
+no summary and footer; ``groundstation logs recover`` rewrites it into a complete
+one.
 """
 
 from __future__ import annotations
@@ -173,6 +175,7 @@ class FlightLogWriter:
         start_time_ns: int,
         chunk_size: int,
         clock: Callable[[], float],
+        background_flush: bool,
     ) -> None:
         self._stream = stream
         self._owns_stream = owns_stream
@@ -221,6 +224,15 @@ class FlightLogWriter:
             )
         self._sync()
         self._last_flush = clock()
+        self._stop = threading.Event()
+        self._flusher: threading.Thread | None = None
+        if background_flush:
+            # Data written just before the loop goes quiet (an event, then a hang in
+            # preflight) must reach the OS too, not wait for the next write.
+            self._flusher = threading.Thread(
+                target=self._flush_when_idle, name="flightlog-flush", daemon=True
+            )
+            self._flusher.start()
 
     @classmethod
     def open(
@@ -235,6 +247,7 @@ class FlightLogWriter:
         start_time_ns: int | None = None,
         chunk_size: int = 1024 * 1024,
         clock: Callable[[], float] = time.monotonic,
+        background_flush: bool | None = None,
     ) -> FlightLogWriter:
         """Start a log at a path (parent directories created) or on a binary stream.
 
@@ -244,6 +257,9 @@ class FlightLogWriter:
         flush_interval_s: longest time [s, ``clock``] between two flushes to the OS.
         fsync: also ``os.fsync`` at every flush (power-cut safe; a stream must have a fileno).
         start_time_ns: wall time of t = 0 [ns since the Unix epoch]; default now.
+        clock: the flush clock [s] (tests pass a simulated one).
+        background_flush: also flush from a timer thread when no writes come (default:
+            on with the real clock), so the last data before a stall is on disk too.
         A stream passed in stays open after ``close()``; a path is closed.
         """
         if not flush_interval_s > 0:
@@ -289,6 +305,9 @@ class FlightLogWriter:
                 start_time_ns=start_time_ns,
                 chunk_size=chunk_size,
                 clock=clock,
+                background_flush=(
+                    clock is time.monotonic if background_flush is None else background_flush
+                ),
             )
         except BaseException:
             if owns:
@@ -431,6 +450,7 @@ class FlightLogWriter:
             if self._closed:
                 return
             self._closed = True
+            self._stop.set()
             try:
                 self._mcap.finish()
                 self._stream.flush()
@@ -461,13 +481,29 @@ class FlightLogWriter:
             raise RuntimeError("the flight log is closed; open a new FlightLogWriter")
 
     def _maybe_flush(self) -> None:
+        self._dirty = True
         now = self._clock()
         if now - self._last_flush >= self._flush_interval_s:
             self._sync()
             self._last_flush = now
 
+    def _flush_when_idle(self) -> None:
+        period = self._flush_interval_s / 2
+        while not self._stop.wait(period):
+            with self._lock:
+                if self._closed:
+                    return
+                if self._dirty and self._clock() - self._last_flush >= self._flush_interval_s:
+                    try:
+                        self._sync()
+                    except (OSError, ValueError) as exc:  # the next write reports it
+                        logger.error("flight log background flush failed: %s", exc)
+                        return
+                    self._last_flush = self._clock()
+
     def _sync(self) -> None:
         self._mcap.flush()  # closes the open chunk (if it holds messages) and flushes the stream
+        self._dirty = False
         if self._fsync:
             os.fsync(self._stream.fileno())
 
