@@ -195,7 +195,8 @@ class _PlanarAdapter:
 
 SPATIAL_PREROLL_S = 3.0
 """[s] the 3D Crazyflie first hovers at the axis origin under its on-board position
-controller, so that the run starts there at rest with the motors spun up."""
+controller, so that the run starts there with the motors spun up (after 3 s the firmware
+z loop leaves it within about 2 mm and 1.5 cm/s of rest)."""
 
 
 class _SpatialAdapter:
