@@ -114,8 +114,8 @@ class RunMetrics:
     constraint_violations: int
     extra: dict[str, Any] = field(default_factory=dict)  # optional run details (not contract keys)
 
-    def to_json(self) -> dict[str, Any]:
-        """The metrics JSON: exactly the contract's top-level keys (plus ``extra`` if any)."""
+    def to_json(self, *, include_extra: bool = False) -> dict[str, Any]:
+        """The metrics JSON: exactly the contract's top-level keys (``extra`` only on request)."""
         out: dict[str, Any] = {
             "controller": self.controller,
             "model": self.model,
@@ -133,7 +133,7 @@ class RunMetrics:
             "infeasible_steps": self.infeasible_steps,
             "constraint_violations": self.constraint_violations,
         }
-        if self.extra:
+        if include_extra and self.extra:
             out["extra"] = self.extra
         return out
 

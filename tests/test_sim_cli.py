@@ -38,7 +38,7 @@ def test_sim_writes_the_metrics_json_and_a_log(tmp_path) -> None:
     )
     assert res.exit_code == 0, res.output
     doc = json.loads(mj.read_text())
-    assert tuple(k for k in doc if k != "extra") == METRICS_JSON_KEYS
+    assert tuple(doc) == METRICS_JSON_KEYS
     assert doc["controller"] == "eic" and doc["model"] == "planar" and doc["steps"] == 200
     assert set(doc["per_axis"]) == {"y", "z"}
     assert doc["ISE"] == pytest.approx(doc["per_axis"]["y"]["ISE"] + doc["per_axis"]["z"]["ISE"])

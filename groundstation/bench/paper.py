@@ -617,13 +617,15 @@ def to_json(bench: PaperBench, options: ControllerOptions) -> dict[str, Any]:
             "velocity_reference": "zero",
         },
         "ours": {
-            sc: {k: r.metrics.to_json() for k, r in runs.items()}
+            sc: {k: r.metrics.to_json(include_extra=True) for k, r in runs.items()}
             for sc, runs in bench.results.items()
         },
         "paper": {sc: {k: paper_row(p) for k, p in rows.items()} for sc, rows in PAPER.items()},
         "paper_provenance": PAPER_PROVENANCE,
         "baseline": BASELINE,
-        "isolations": {k: r.metrics.to_json() for k, r in bench.isolations.items()},
+        "isolations": {
+            k: r.metrics.to_json(include_extra=True) for k, r in bench.isolations.items()
+        },
         "orderings_planar_0.6": orderings(bench),
         "run_wall_s": bench.run_wall_s,
         "load_average": bench.load_average,
