@@ -118,7 +118,12 @@ class Geofence:
 
 @dataclass(frozen=True)
 class TakeoffSpec:
-    """Take off vertically to ``height_m``, then fly to the start point and hold."""
+    """Take off vertically to ``height_m``, fly to ``start`` and hold; the track begins there.
+
+    A start away from the trajectory's t = 0 point makes the track phase begin
+    with a step in the reference (initial convergence is part of the test, as
+    in the paper's simulations).
+    """
 
     height_m: float  # [m, world z]
     climb_speed: float  # [m/s] mean vertical speed of the take-off

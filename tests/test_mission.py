@@ -71,7 +71,9 @@ def test_zdistance_variant_differs_only_in_mode():
     a = load_mission(MAIN)
     b = load_mission(MAIN.with_name("lab_lemniscate_eic_zdistance.toml"))
     assert b.command_mode is CommandMode.ZDISTANCE
-    assert a.controller == b.controller and a.takeoff == a.takeoff
+    assert a.controller == b.controller
+    assert a.takeoff.height_m == b.takeoff.height_m
+    np.testing.assert_array_equal(a.takeoff.start, b.takeoff.start)
     np.testing.assert_array_equal(a.geofence.lo, b.geofence.lo)
 
 

@@ -174,16 +174,8 @@ def mission_plan(
     p, v = _hold(tk.start, tk.hold_s, Ts)
     segs.append((Phase.GOTO, p, v))
     traj = mission.trajectory
-    start_offset = traj.start - tk.start
-    if np.linalg.norm(start_offset) > 1e-6:
-        # An explicit start away from the trajectory: fly there before tracking.
-        p, v = min_jerk(
-            tk.start,
-            traj.start,
-            _duration(float(np.linalg.norm(start_offset)), tk.transit_speed),
-            Ts,
-        )
-        segs.append((Phase.GOTO, p, v))
+    # A start away from the trajectory's t = 0 point is deliberate: the track phase then
+    # begins with a step in the reference, and the initial convergence is part of the test.
     p, v = traj.sample(traj.times(Ts))
     segs.append((Phase.TRACK, p, v))
     segs.extend(landing_segments(mission, p[-1], Ts))
