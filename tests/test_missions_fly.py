@@ -92,3 +92,33 @@ def test_tracking_error_is_small_on_the_lab_lemniscate(tmp_path):
     doc = json.loads(metrics.read_text())
     rms = (doc["ISE"] / doc["duration_s"]) ** 0.5  # ISE = Σ w e², summed over x, y, z
     assert rms < 0.05
+
+
+def test_parallel_axis_pool_flies_the_same_mission(tmp_path):
+    """--parallel: the three axis controllers in worker processes give the same flight."""
+    path = ROOT / "missions" / "hover.toml"
+    docs = []
+    for extra in ([], ["--parallel"]):
+        metrics = tmp_path / f"m{len(docs)}.json"
+        result = CliRunner().invoke(
+            app,
+            [
+                "fly",
+                str(path),
+                "--uri",
+                LOCKSTEP,
+                "--log",
+                str(tmp_path / f"{len(docs)}.mcap"),
+                "--metrics",
+                str(metrics),
+                *extra,
+            ],
+        )
+        assert result.exit_code == 0, result.output
+        docs.append(json.loads(metrics.read_text()))
+    serial, parallel = docs
+    assert parallel["control_actions"] == serial["control_actions"] == 1000
+    assert parallel["overruns"] == 0
+    # Lock-step and seeded: the same controllers on the same states give the same inputs.
+    assert parallel["ISE"] == pytest.approx(serial["ISE"], rel=1e-9)
+    assert parallel["E"] == pytest.approx(serial["E"], rel=1e-9)
