@@ -109,10 +109,14 @@ class Exact2DInterpolation:
         M[m:, 2:4] = -N
         M[m:, 4:6] = N
         M[m:, 6] = self.d0
-        self._M = M
+        self._M = np.asfortranarray(M)
         self._z = np.array([0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0])
-        self._M5 = np.ascontiguousarray(M[:, [0, 1, 2, 3, 6]])
+        self._M5 = np.asfortranarray(M[:, [0, 1, 2, 3, 6]])
         self._z5 = np.array([0.0, 0.0, 0.0, 0.0, 1.0])
+        self._sd = np.empty(2 * m)
+        self._s, self._d = self._sd[:m], self._sd[m:]
+        self._ratio = np.empty(m)
+        self._NF = np.asfortranarray(N)
 
     @staticmethod
     def _face(v: NDArray[np.float64], n: NDArray[np.float64], h: float) -> NDArray[np.float64]:
@@ -132,14 +136,15 @@ class Exact2DInterpolation:
         xbar_b: NDArray[np.float64] | None,
     ) -> InterpolationResult:
         """c* and r for state x (2,); ``xbar_a is xbar_b`` takes the constant-d path."""
-        N = self.N
         if xbar_b is None:
             xbar_b = self._zero
         d = None
         if xbar_a is xbar_b or (xbar_a is None and xbar_b is self._zero):
-            s = N @ (x - xbar_b)
+            s = self._s
+            np.dot(self._NF, x - xbar_b, out=s)
             s -= self.h_b
-            ratio = s * self._inv_d0
+            ratio = self._ratio
+            np.multiply(s, self._inv_d0, out=ratio)
             i = int(ratio.argmax())
             c = float(ratio[i])
             if self._flat0.size:
@@ -149,26 +154,27 @@ class Exact2DInterpolation:
                     return _INFEASIBLE_2D
         else:
             # [s; d] = M [x; x̄_B; x̄_A; 1] in one product (x̄_A columns dropped if unshifted).
+            # (Column-major matrices and preallocated outputs: half the cost of ``M @ z``.)
+            sd = self._sd
             if xbar_a is None:
                 z = self._z5
                 z[0:2] = x
                 z[2:4] = xbar_b
-                sd = self._M5 @ z
+                np.dot(self._M5, z, out=sd)
             else:
                 z = self._z
                 z[0:2] = x
                 z[2:4] = xbar_b
                 z[4:6] = xbar_a
-                sd = self._M @ z
-            m = N.shape[0]
-            s, d = sd[:m], sd[m:]
+                np.dot(self._M, z, out=sd)
+            s, d = self._s, self._d  # views of sd
             # Rows with d_i ≤ ε get ratio s_i/ε: ≤ 0 if s_i ≤ 0 (no bound), > 1 if s_i > 0
             # (infeasible, as it must be); rows with d_i < 0 are upper bounds, checked below.
-            ratio = s / np.maximum(d, _D_EPS)
+            ratio = self._ratio
+            np.maximum(d, _D_EPS, out=ratio)
+            np.divide(s, ratio, out=ratio)
             i = int(ratio.argmax())
             c = float(ratio[i])
-            if float(d.min()) > _D_EPS:
-                d = None  # every row bounds c from below: c* satisfies them all
         if c <= 0.0:
             c = 0.0
         elif c > 1.0 + _FEAS_TOL:
