@@ -52,9 +52,11 @@ class EicController:
         self._gain_h = flat_preview_gain(high.preview, opts.preview_window)
         self._sp_m = np.array(med.setpoint)
         self._sp_l = np.array(low.setpoint)
-        self._Fh = np.ascontiguousarray(high.omega.F)
+        self._Fh = np.asfortranarray(high.omega.F)  # column-major: faster matrix-vector
+        self._buf_h = np.empty(self._Fh.shape[0])
         self._gh = np.ascontiguousarray(high.omega.g) + SET_TOL
-        self._Fm = np.ascontiguousarray(med.omega.F)
+        self._Fm = np.asfortranarray(med.omega.F)
+        self._buf_m = np.empty(self._Fm.shape[0])
         self._gm = np.ascontiguousarray(med.omega.g) + SET_TOL
         self._lp_mh = interpolation_solver(med.omega, high.omega, method=lp_method)
         self._lp_lm = interpolation_solver(low.omega, med.omega, method=lp_method)
@@ -73,13 +75,13 @@ class EicController:
         xbar = window[0]
         u_max = self._u_max
         e = x - xbar
-        if (self._Fh @ e <= self._gh).all():
+        if (np.dot(self._Fh, e, out=self._buf_h) <= self._gh).all():
             u = float(self._gain_h @ window.ravel()) - self._kh0 * x0 - self._kh1 * x1
             u = min(max(u, -u_max), u_max)
             return ControlOutput(u, ControlStatus.OK, 0.0, EicBranch.HIGH, time.perf_counter() - t0)
         xb0, xb1 = float(xbar[0]), float(xbar[1])
         sp_m = float(self._sp_m[0]) * xb0 + float(self._sp_m[1]) * xb1
-        if (self._Fm @ e <= self._gm).all():
+        if (np.dot(self._Fm, e, out=self._buf_m) <= self._gm).all():
             res = self._lp_mh.solve(x, xbar, xbar)
             if res.feasible:
                 p_h = float(self._gain_h @ window.ravel())

@@ -49,7 +49,8 @@ class IcController:
         self._kl0, self._kl1 = (float(v) for v in low.K)
         self._gain_h = flat_preview_gain(high.preview, opts.preview_window)
         self._gain_l = flat_preview_gain(low.preview, opts.preview_window)
-        self._Fh = np.ascontiguousarray(high.omega.F)
+        self._Fh = np.asfortranarray(high.omega.F)  # column-major: faster matrix-vector
+        self._buf_h = np.empty(self._Fh.shape[0])
         self._gh = np.ascontiguousarray(high.omega.g) + SET_TOL
         self._lp = interpolation_solver(low.omega, high.omega, method=lp_method)
         self._zero = np.zeros(2)
@@ -67,7 +68,7 @@ class IcController:
         x0, x1 = float(x[0]), float(x[1])
         xbar = window[0]
         u_max = self._u_max
-        if (self._Fh @ (x - xbar) <= self._gh).all():
+        if (np.dot(self._Fh, x - xbar, out=self._buf_h) <= self._gh).all():
             u = p_h - self._kh0 * x0 - self._kh1 * x1
             u = min(max(u, -u_max), u_max)
             return ControlOutput(u, ControlStatus.OK, 0.0, EicBranch.HIGH, time.perf_counter() - t0)
