@@ -172,3 +172,16 @@ def test_iteration_cap_is_a_design_error() -> None:
     X = closed_loop_constraints(K=d.K, x_max=m.x_max, u_max=m.u_max)
     with pytest.raises(DesignError, match="did not converge within 5"):
         max_positively_invariant_set(d.A_K, X, max_iterations=5)
+
+
+def test_polygon_method_equals_lp_method_on_the_as_flown_high_gain_set() -> None:
+    """The real Ts = 0.01 Ω_h of y (78 facets): both methods give the same vertices."""
+    m = axis_model(Axis.Y)
+    w = weights(WeightPreset.AS_FLOWN, Axis.Y, GainLevel.HIGH)
+    d = lqr(m.A, m.B, w.Q, w.R)
+    X = closed_loop_constraints(K=d.K, x_max=m.x_max, u_max=m.u_max)
+    P = max_positively_invariant_set(d.A_K, X, method="polygon")
+    Q = max_positively_invariant_set(d.A_K, X, method="lp")
+    assert P.n_facets == Q.n_facets == 78
+    dist = np.linalg.norm(P.vertices()[:, None, :] - Q.vertices()[None, :, :], axis=2)
+    assert np.max(np.min(dist, axis=1)) < 1e-9
