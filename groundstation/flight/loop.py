@@ -19,6 +19,7 @@ lock-step clock.
 
 from __future__ import annotations
 
+import gc
 import logging
 import math
 import threading
@@ -61,6 +62,7 @@ AXES = (Axis.X, Axis.Y, Axis.Z)
 _OFFSET = np.array([0.0, 0.0, Z_ORIGIN_HEIGHT])  # world → axis coordinates
 YAW_GAIN = 1.0  # [1/s] ψ̇̄ = -k ψ keeps the heading at 0
 YAW_RATE_MAX = math.radians(90.0)  # [rad/s]
+GC_EVERY = 50  # ticks between collections of the young generations during a flight
 
 
 class FlightLog(Protocol):
@@ -269,7 +271,26 @@ class FlightLoop:
 
     # -- the loop -----------------------------------------------------------------------
     def run(self, plan: ReferencePlan) -> None:
-        """Fly ``plan`` (take off → … → land) tick by tick; returns once the motors are off."""
+        """Fly ``plan`` (take off → … → land) tick by tick; returns once the motors are off.
+
+        The cyclic garbage collector is paused for the flight: a full collection
+        over everything a flight keeps (records, TOCs, designs) was measured to
+        stall one controller step by 63 ms. Objects alive at take-off are frozen
+        (never scanned again) and the young generations are collected every
+        ``GC_EVERY`` ticks, right after the command went out.
+        """
+        enabled = gc.isenabled()
+        gc.collect()
+        gc.freeze()
+        gc.disable()
+        try:
+            self._run(plan)
+        finally:
+            gc.unfreeze()
+            if enabled:
+                gc.enable()
+
+    def _run(self, plan: ReferencePlan) -> None:
         m = self.mission
         fs = m.failsafe
         Ts = self.Ts
@@ -468,6 +489,8 @@ class FlightLoop:
             if done:
                 self._event("info", "motors stopped")
                 break
+            if self.stats.control_actions % GC_EVERY == 0:
+                gc.collect(1)
             # ---- next deadline ---------------------------------------------------------------
             deadline = next_deadline
             k += 1
