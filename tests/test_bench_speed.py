@@ -32,6 +32,8 @@ def test_bench_speed_writes_the_contract_json(tmp_path: Path) -> None:
         else:
             assert entry["reference_step_median_us"] > 0 and entry["reference_steps"] == 3
             for axis in entry["per_axis"].values():
+                if kind in ("ic", "eic"):  # timed separately on the steps that solve the LP
+                    assert axis["interpolation_steps"] >= 0
                 # the reference formulation gives the same input on the same states
                 assert axis["compared_steps"] == 3
                 assert axis["max_abs_u_difference"] <= 1e-6

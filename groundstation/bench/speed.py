@@ -36,6 +36,7 @@ from groundstation.control.controller import (
     ControllerKind,
     ControllerOptions,
     ControlStatus,
+    EicBranch,
 )
 from groundstation.control.model import TS, Axis
 
@@ -105,6 +106,9 @@ class AxisSpeed:
     reference: TimingStats | None  # the sampled steps
     max_abs_u_difference: float  # [m/s²] over sampled steps where both are OK
     compared_steps: int
+    # IC/eIC only: the steps on which an interpolation LP was solved (branch not h):
+    fast_lp: TimingStats | None = None  # every such step of the run
+    reference_lp: TimingStats | None = None  # such steps among the sampled ones
 
 
 @dataclass(frozen=True)
@@ -174,6 +178,22 @@ class KindSpeed:
                     "reference_max_us": num(a.reference.max_us) if a.reference else None,
                     "max_abs_u_difference": num(a.max_abs_u_difference),
                     "compared_steps": a.compared_steps,
+                    **(
+                        {
+                            "interpolation_steps": a.fast_lp.count,
+                            "interpolation_median_us": num(a.fast_lp.median_us),
+                            "interpolation_p99_us": num(a.fast_lp.p99_us),
+                            "interpolation_max_us": num(a.fast_lp.max_us),
+                            "reference_interpolation_steps": a.reference_lp.count
+                            if a.reference_lp
+                            else 0,
+                            "reference_interpolation_median_us": num(a.reference_lp.median_us)
+                            if a.reference_lp
+                            else None,
+                        }
+                        if a.fast_lp is not None
+                        else {}
+                    ),
                 }
                 for a in self.per_axis
             },
@@ -256,6 +276,8 @@ def bench_kind(
     K = result.steps
     ok = ControlStatus.OK
     status_ok = np.array([s is ok for s in ControlStatus])[result.status]  # (K, n)
+    no_lp = (EicBranch.NONE, EicBranch.HIGH, EicBranch.OUTSIDE)
+    interpolating = np.array([b not in no_lp for b in EicBranch])[result.branch]  # (K, n)
     idx = sampled_steps(K, reference_steps)
     solver = REFERENCE_SOLVER[kind]
     per_axis = []
@@ -279,7 +301,13 @@ def bench_kind(
             ref_stats = TimingStats.of(ref_times[:, i])
             compared = len(diffs)
             du = float(max(diffs)) if diffs else float("nan")
-        per_axis.append(AxisSpeed(axis, fast, ref_stats, du, compared))
+        fast_lp = ref_lp = None
+        if kind in (ControllerKind.IC, ControllerKind.EIC):
+            lp = interpolating[:, i]
+            fast_lp = TimingStats.of(result.solve_time_s[lp, i])
+            if ref is not None:
+                ref_lp = TimingStats.of(ref_times[lp[idx], i])
+        per_axis.append(AxisSpeed(axis, fast, ref_stats, du, compared, fast_lp, ref_lp))
     ref_step = TimingStats.of(ref_times.sum(axis=1)) if solver is not None and idx.size else None
     par = None
     if parallel:

@@ -125,6 +125,22 @@ def bench_speed_command(
     out = Console(width=None if Console().is_terminal else 110)
     out.print(table)
     for r in results:
+        for a in r.per_axis:
+            if a.fast_lp is None or a.fast_lp.count == 0:
+                continue
+            line = (
+                f"{r.kind.value} {a.axis.value}: on the {a.fast_lp.count} steps that solved an "
+                f"interpolation LP: median {_us(a.fast_lp.median_us)}, p99 "
+                f"{_us(a.fast_lp.p99_us)}, max {_us(a.fast_lp.max_us)}"
+            )
+            if a.reference_lp is not None and a.reference_lp.count:
+                line += (
+                    f"; {r.reference_solver} on {a.reference_lp.count} of them: median "
+                    f"{_us(a.reference_lp.median_us)} "
+                    f"({a.reference_lp.median_us / a.fast_lp.median_us:.0f}×)"
+                )
+            out.print(line)
+    for r in results:
         line = (
             f"{r.kind.value}: {r.steps} steps, simulation wall {r.serial.wall_s:.2f} s "
             f"(+ {r.serial.setup_s:.2f} s design), overruns {r.serial.overruns}, "
