@@ -309,6 +309,7 @@ class FlightLoop:
         airborne = False
         while True:
             self.clock.sleep_until(deadline)
+            tick_deadline = deadline
             t_now = self.clock.now()
             tick_start = time.perf_counter()
             period = t_now - t_prev if math.isfinite(t_prev) else Ts
@@ -335,7 +336,8 @@ class FlightLoop:
                         or self.failsafe.reason is not FailsafeReason.INTERRUPT
                     ):
                         self._trigger(FailsafeReason.INTERRUPT, "interrupted (Ctrl-C)")
-                    self._event("error", "second interrupt: motors stopped")
+                    why = "second interrupt" if self.interrupt.count >= 2 else "not airborne"
+                    self._event("error", f"{why}: motors stopped")
                     self._send(None)
                     break
                 if not landing:
@@ -503,9 +505,11 @@ class FlightLoop:
                     skipped += 1
                 k += skipped
                 self.stats.skipped_deadlines += skipped
+                late = t_now - tick_deadline
                 self._event(
                     "warning",
-                    f"overrun at t = {t_run:.3f} s: tick took {(t_end - t_now) * 1e3:.2f} ms, "
+                    f"overrun at t = {t_run:.3f} s: tick started {late * 1e3:.2f} ms after its "
+                    f"deadline and took {(t_end - t_now) * 1e3:.2f} ms; "
                     f"{skipped} deadline(s) skipped",
                 )
 
@@ -560,6 +564,8 @@ def run_mission(
             raise
         clock = driver.clock
         t0 = clock.now()
+        if interrupt.is_set():
+            raise FlightError("interrupted (Ctrl-C) while connecting; nothing flew")
         enter(Phase.PREFLIGHT)
         info = driver.preflight(fs.estimator_timeout_s)
         log.event(
@@ -593,6 +599,8 @@ def run_mission(
                 f"the vehicle is at {np.round(pose.position, 3).tolist()} m, outside the "
                 f"geofence ({mission.geofence.violation(pose.position)}); move it inside"
             )
+        if interrupt.is_set():
+            problems.append("interrupted (Ctrl-C) during the preflight; nothing flew")
         if problems:
             text = "preflight failed: " + "; ".join(problems)
             log.event(now(), "error", text)
