@@ -53,7 +53,9 @@ class LiveStatus:
         if name != self._phase:
             self._phase = name
             if self._live is None:
-                self.console.print(f"[{self.mission_name}] phase {name}", highlight=False)
+                self.console.print(
+                    f"[{self.mission_name}] phase {name}", highlight=False, markup=False
+                )
             else:
                 self._refresh(force=True)
 
