@@ -54,3 +54,7 @@ app.add_typer(missions_app, name="missions")
 from groundstation.commands.design import design_command  # noqa: E402
 
 app.command("design")(design_command)
+
+from groundstation.commands.sim_cf import sim_cf_command  # noqa: E402
+
+app.command("sim-cf")(sim_cf_command)

@@ -95,10 +95,15 @@ def fly_with_synclogger(scf, *, mode: str) -> FlightRecord:
     cf = scf.cf
     rec = FlightRecord()
     pid = AltitudePid()
-    cf.commander.send_setpoint(0.0, 0.0, 0.0, 0)  # unlock the thrust
     t0_ms: int | None = None
     last_ms = 0
-    with SyncLogger(scf, pose_config()) as logger:
+    config = pose_config()
+    started = threading.Event()
+    config.started_cb.add_callback(lambda _conf, ok: ok and started.set())
+    with SyncLogger(scf, config) as logger:
+        assert started.wait(5.0), "log block did not start"
+        # unlock the thrust (with `sim-cf --lockstep` this first setpoint also starts the clock)
+        cf.commander.send_setpoint(0.0, 0.0, 0.0, 0)
         for ts, data, _ in logger:
             if t0_ms is None:
                 t0_ms = last_ms = ts

@@ -374,17 +374,16 @@ class SimulatedCrazyflie:
         """Step the simulation up to ``t_end`` [s]; returns the log packets emitted, timestamped."""
         out: list[tuple[float, Packet]] = []
         quad = self.quad
-        while quad.t < t_end - 1e-9:
-            if quad.t >= self._next_housekeeping - 1e-9:
+        while True:
+            if quad.t >= self._next_housekeeping - 1e-9:  # includes a tick exactly at t_end
                 self._housekeeping(out)
                 self._next_housekeeping += HOUSEKEEPING_S
+            if quad.t >= t_end - 1e-9:
+                return out
             step_end = min(t_end, self._next_housekeeping)
-            n = int(round((step_end - quad.t) * 1000.0))
-            if n <= 0:
-                n = 1
+            n = max(1, int(round((step_end - quad.t) * 1000.0)))
             for _ in range(n):
                 quad._physics_step()
-        return out
 
     def _housekeeping(self, out: list[tuple[float, Packet]]) -> None:
         t = self.quad.t

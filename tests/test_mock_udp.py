@@ -1,0 +1,110 @@
+"""The simulated Crazyflie over UDP (``groundstation sim-cf``) with cflib's stock udp:// driver."""
+
+from __future__ import annotations
+
+import signal
+import socket
+import subprocess
+import sys
+import threading
+from pathlib import Path
+
+import cflib.crtp
+import pytest
+from cflib.crazyflie import Crazyflie
+from cflib.crazyflie.syncCrazyflie import SyncCrazyflie
+from mock_helpers import HOLD_S, TARGET_Z, fly_with_synclogger, free_udp_port
+
+from drivers.connect import open_with_timeout
+from drivers.mock.udp_server import UdpCrazyflieServer
+from groundstation.errors import ConnectTimeoutError, UserInputError
+
+GROUNDSTATION = Path(sys.executable).with_name("groundstation")
+
+
+@pytest.fixture(scope="module", autouse=True)
+def _udp_driver():
+    if not any(c.__name__ == "UdpDriver" for c in cflib.crtp.CLASSES):
+        cflib.crtp.init_drivers()
+
+
+def test_sim_cf_subprocess_connect_and_hover():
+    port = free_udp_port()
+    proc = subprocess.Popen(
+        [str(GROUNDSTATION), "sim-cf", "--port", str(port)],
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        banner = proc.stderr.readline()
+        assert f"udp://127.0.0.1:{port}" in banner
+        scf = SyncCrazyflie(f"udp://127.0.0.1:{port}", cf=Crazyflie())
+        open_with_timeout(scf, 10.0)
+        try:
+            assert "stateEstimate" in scf.cf.log.toc.toc
+            rec = fly_with_synclogger(scf, mode="thrust")
+        finally:
+            scf.close_link()
+        assert len(rec.hold_z) >= 0.9 * 100 * HOLD_S
+        assert max(abs(z - TARGET_Z) for z in rec.hold_z) < 0.05
+    finally:
+        proc.send_signal(signal.SIGINT)
+        out = proc.communicate(timeout=10)[1]
+    assert proc.returncode == 0
+    assert "sim-cf stopped" in out
+
+
+def test_scan_probe_is_answered():
+    server = UdpCrazyflieServer(free_udp_port())
+    thread = threading.Thread(target=server.serve_forever, daemon=True)
+    thread.start()
+    try:
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+            s.settimeout(2.0)
+            s.sendto(b"\xff", ("127.0.0.1", server.port))
+            assert s.recv(64) == b"\xff"
+            s.sendto(bytes([0xF0 | 0x0C | 1, 0]), ("127.0.0.1", server.port))  # link source
+            answer = s.recv(64)
+            assert answer[0] >> 4 == 15 and answer[1:19] == b"Bitcraze Crazyflie"
+    finally:
+        server.close()
+        thread.join(2.0)
+
+
+def test_lockstep_udp_hover_advances_10_ms_per_setpoint():
+    server = UdpCrazyflieServer(free_udp_port(), lockstep=True)
+    thread = threading.Thread(target=server.serve_forever, daemon=True)
+    thread.start()
+    try:
+        with SyncCrazyflie(server.uri, cf=Crazyflie()) as scf:
+            rec = fly_with_synclogger(scf, mode="zdistance")
+        assert max(abs(z - TARGET_Z) for z in rec.hold_z) < 0.05
+        # one setpoint per log sample: simulated time = 10 ms per setpoint received
+        assert server.sim.t == pytest.approx(0.01 * server.sim.setpoints_received, abs=0.05)
+    finally:
+        server.close()
+        thread.join(2.0)
+
+
+def test_nobody_listening_times_out_with_a_clear_message():
+    scf = SyncCrazyflie(f"udp://127.0.0.1:{free_udp_port()}", cf=Crazyflie())
+    with pytest.raises((ConnectTimeoutError,)):
+        open_with_timeout(scf, 0.5)
+
+
+def test_port_in_use_is_a_user_error():
+    server = UdpCrazyflieServer(free_udp_port())
+    try:
+        with pytest.raises(UserInputError, match="--port"):
+            UdpCrazyflieServer(server.port)
+    finally:
+        server.close()
+
+
+def test_sim_cf_bad_options_exit_2():
+    for args in (["--port", "70000"], ["--faults", "latency_ms=abc"]):
+        r = subprocess.run(
+            [str(GROUNDSTATION), "sim-cf", *args], capture_output=True, text=True, timeout=30
+        )
+        assert r.returncode == 2
+        assert "Traceback" not in r.stderr and "error:" in r.stderr
