@@ -145,10 +145,11 @@ def _fly(
                 on_phase=status.phase,
             )
         run_metrics = flight_metrics(m, result, uri=uri)
-        doc = run_metrics.to_json()
+        doc = run_metrics.to_json()  # exactly the contract's keys, as `sim` writes them
+        # The log also keeps the flight's details (jitter, failsafe, totals) under "extra".
         writer.add_metadata(
             "metrics",
-            {k: json.dumps(v) for k, v in doc.items()},
+            {k: json.dumps(v) for k, v in run_metrics.to_json(include_extra=True).items()},
         )
     finally:
         sys.setswitchinterval(switch_interval)
