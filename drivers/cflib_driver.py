@@ -29,7 +29,7 @@ import numpy as np
 
 from drivers.base import Driver, LinkLostError, PoseSample, PreflightInfo
 from drivers.conventions import setpoint_args
-from groundstation.errors import ConnectTimeoutError, FlightError
+from groundstation.errors import ConnectTimeoutError, FlightError, UserInputError
 from groundstation.flight.clock import Clock, MonotonicClock
 from groundstation.records import Command, CommandMode
 
@@ -56,6 +56,23 @@ def init_cflib_drivers(uri: str) -> None:
         from drivers.mock import register_mock_driver
 
         register_mock_driver()
+
+
+SCHEMES = ("radio", "udp", "mock", "usb")
+
+
+def check_uri(uri: str) -> None:
+    """Refuse a URI no cflib driver here can open (UserInputError names the fix)."""
+    scheme = urlsplit(uri).scheme
+    if "://" not in uri or scheme not in SCHEMES:
+        raise UserInputError(
+            f"URI {uri!r}: unknown scheme {scheme!r}; use radio://0/80/2M/E7E7E7E7E7 "
+            "(Crazyradio), udp://127.0.0.1:19850 (a simulator) or mock://0 (in process)"
+        )
+    if scheme == "mock":
+        from drivers.mock.faults import parse_mock_uri
+
+        parse_mock_uri(uri)  # a bad fault parameter is a user error, before connecting
 
 
 class CflibDriver(Driver):
@@ -137,14 +154,11 @@ class CflibDriver(Driver):
 
     # -- Driver ----------------------------------------------------------------------------
     def connect(self, timeout_s: float) -> None:
-        scheme = urlsplit(self.uri).scheme
-        if scheme not in ("radio", "udp", "mock", "usb", "debug"):
-            raise FlightError(
-                f"URI {self.uri!r}: unknown scheme {scheme!r}; use radio://, udp:// or mock://"
-            )
+        check_uri(self.uri)
         init_cflib_drivers(self.uri)
-        # With no TOC cache cflib warns on every connect; the TOCs are simply downloaded.
-        logging.getLogger("cflib.crazyflie.toccache").setLevel(logging.ERROR)
+        # cflib logs connection failures with tracebacks (and warns about the missing TOC
+        # cache on every connect); this driver reports every failure itself, in one line.
+        logging.getLogger("cflib").setLevel(logging.CRITICAL)
         from cflib.crazyflie import Crazyflie
 
         cf = Crazyflie(rw_cache=None)
@@ -166,7 +180,13 @@ class CflibDriver(Driver):
         if self._failed is not None:
             self._closed = True
             self._safe_close_link()
-            raise FlightError(f"could not connect to {self.uri}: {self._failed.splitlines()[0]}")
+            first = self._failed.strip().splitlines()[0] if self._failed.strip() else "failed"
+            hint = ""
+            if "Crazyradio" in first:
+                hint = "; plug in the Crazyradio (and check its USB permissions)"
+            elif self.uri.startswith("udp://"):
+                hint = "; is the simulator listening there (groundstation sim-cf --port …)?"
+            raise FlightError(f"could not connect to {self.uri}: {first}{hint}")
         logger.info("connected to %s in %.2f s", self.uri, time.monotonic() - start)
         if self.uri.startswith("mock://") and not self._fixed_clock:
             from drivers.mock import clock_for_uri

@@ -184,3 +184,19 @@ def test_sigint_mid_track_lands(tmp_path):
     assert "track" in phases and phases[-1] == "land"
     assert phases.count("track") < 3000
     assert any("failsafe interrupt" in e.text for e in flight.events)
+
+
+def test_unknown_uri_scheme_is_a_user_error(tmp_path):
+    result = _fly([str(HOVER), "--uri", "serial://ttyUSB0", "--log", str(tmp_path / "x.mcap")])
+    assert result.exit_code == 2
+    assert "unknown scheme 'serial'" in result.stderr
+
+
+def test_no_crazyradio_is_a_clear_runtime_error(tmp_path):
+    """No dongle on this machine: cflib's radio driver fails at once; one line, exit 1."""
+    log = tmp_path / "radio.mcap"
+    result = _fly([str(HOVER), "--uri", "radio://0/80/2M/E7E7E7E7E7", "--log", str(log)])
+    assert result.exit_code == 1
+    assert "could not connect to radio://0/80/2M/E7E7E7E7E7" in result.stderr
+    assert "Traceback" not in result.output
+    _valid_closed_log(log)

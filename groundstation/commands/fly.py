@@ -69,7 +69,7 @@ def _fly(
 ) -> None:
     from rich.console import Console
 
-    from drivers.cflib_driver import CflibDriver
+    from drivers.cflib_driver import CflibDriver, check_uri
     from groundstation.axis_pool import make_axis_set
     from groundstation.control.factory import window_rows
     from groundstation.flight.loop import Interrupt, run_mission
@@ -80,17 +80,9 @@ def _fly(
 
     m = load_mission(mission_path)
     uri = uri or m.uri
-    if "://" not in uri:
-        raise UserInputError(
-            f"--uri {uri!r}: expected a cflib URI such as mock://0, radio://0/80/2M/E7E7E7E7E7 "
-            "or udp://127.0.0.1:19850"
-        )
+    check_uri(uri)  # exit 2 for an unknown scheme or a bad mock:// fault parameter
     if metrics_path is not None and metrics_path.is_dir():
         raise UserInputError(f"--metrics {metrics_path} is a directory; give a file like m.json")
-    if uri.startswith("mock://"):
-        from drivers.mock.faults import parse_mock_uri
-
-        parse_mock_uri(uri)  # a bad fault parameter is a user error (exit 2), before connecting
     if log_path is None:
         log_path = default_log_path(m.name)
     opts = m.controller.options
