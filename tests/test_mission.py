@@ -160,3 +160,26 @@ angular_rate = [0.5, 0.0, 0.0]""",
 def test_missing_file_is_a_mission_error(tmp_path):
     with pytest.raises(MissionError, match="not found"):
         load_mission(tmp_path / "nope.toml")
+
+
+def test_hover_mission_documents_the_true_defaults():
+    """missions/hover.toml spells out every optional key: its values must be the defaults."""
+    documented = load_mission(MAIN.with_name("hover.toml"))
+    minimal = parse_mission(
+        MINIMAL.replace("duration_s = 2.0", "duration_s = 10.0").replace(
+            "[geofence]", "[takeoff]\nheight_m = 0.8\n[geofence]"
+        )
+    )
+    assert documented.failsafe == minimal.failsafe
+    assert documented.landing == minimal.landing
+    assert documented.limits == minimal.limits
+    assert documented.controller == minimal.controller
+    assert documented.command_mode is minimal.command_mode
+    assert documented.uri == minimal.uri
+    t_doc, t_min = documented.takeoff, minimal.takeoff
+    assert (t_doc.climb_speed, t_doc.transit_speed, t_doc.hold_s) == (
+        t_min.climb_speed,
+        t_min.transit_speed,
+        t_min.hold_s,
+    )
+    np.testing.assert_array_equal(t_doc.start, t_min.start)
