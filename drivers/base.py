@@ -42,6 +42,7 @@ class PreflightInfo:
     estimator_settle_s: float  # [s] how long the convergence took
     firmware_protocol: int  # CRTP protocol version; -1 if unknown
     name: str  # link description (URI)
+    parameters: tuple[str, ...] = ()  # "group.name=value" set on the vehicle at preflight
 
 
 class LinkLostError(RuntimeError):

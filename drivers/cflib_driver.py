@@ -10,7 +10,8 @@
   incoming-packet thread, so they only copy numbers.
 - setpoints: drivers/conventions.py converts SI commands to cflib's
   arguments; ``send_setpoint`` or ``send_zdistance_setpoint`` sends them.
-- preflight: ``kalman.resetEstimation`` 1 → 0, then wait (on the flight
+- preflight: ``stabilizer.estimator = 2`` (Kalman), ``stabilizer.controller = 1``
+  (PID), ``kalman.resetEstimation`` 1 → 0, then wait (on the flight
   clock, so a lock-step simulation advances) until the last ten
   ``kalman.varP{X,Y,Z}`` samples each vary by less than 0.001 (cflib's
   ``reset_estimator`` criterion).
@@ -41,6 +42,8 @@ _drivers_ready = False
 POSE_PERIOD_MS = 10
 STATUS_PERIOD_MS = 100
 VARIANCE_THRESHOLD = 0.001  # cflib.utils.reset_estimator
+FLIGHT_PARAMETERS = (("stabilizer.estimator", "2"), ("stabilizer.controller", "1"))
+"""Set at preflight when the firmware has them: Kalman estimator, PID controller."""
 
 
 def init_cflib_drivers(uri: str) -> None:
@@ -258,6 +261,11 @@ class CflibDriver(Driver):
     def preflight(self, estimator_timeout_s: float) -> PreflightInfo:
         cf = self._cf
         start = self.clock.now()
+        # The firmware modes this ground station relies on: the Kalman estimator (Lighthouse)
+        # and the PID attitude controller under the RPYT / z-distance setpoints.
+        parameters = tuple(
+            f"{name}={value}" for name, value in FLIGHT_PARAMETERS if self._param(name, value)
+        )
         has_reset = self._param("kalman.resetEstimation", "1")
         if has_reset:
             self._wait(0.1)
@@ -306,6 +314,7 @@ class CflibDriver(Driver):
             estimator_settle_s=settle,
             firmware_protocol=proto,
             name=self.uri,
+            parameters=parameters,
         )
 
     def arm(self) -> None:

@@ -573,7 +573,8 @@ def run_mission(
             "info",
             f"preflight: battery {info.battery_v:.2f} V, lighthouse status "
             f"{info.lighthouse_status}, estimator converged {info.estimator_converged} "
-            f"in {info.estimator_settle_s:.2f} s",
+            f"in {info.estimator_settle_s:.2f} s; parameters set: "
+            f"{', '.join(info.parameters) or 'none'}",
         )
         problems = []
         if math.isfinite(info.battery_v) and info.battery_v < fs.min_preflight_battery_v:
