@@ -77,7 +77,7 @@ class FaultyRunner:
         return self.inner.step(states, k)
 
 
-def _fly(mission, *, driver_wrap=None, runner_wrap=None):
+def _fly(mission, *, driver_wrap=None, runner_wrap=None, interrupt=None):
     driver = CflibDriver(LOCKSTEP)
     d = driver_wrap(driver) if driver_wrap else driver
     horizon = window_rows(mission.controller.kind, mission.controller.options)
@@ -92,7 +92,12 @@ def _fly(mission, *, driver_wrap=None, runner_wrap=None):
     log = FlightLogWriter.open(stream, metadata={"mission": mission.name})
     try:
         result = run_mission(
-            mission=mission, driver=d, horizon=horizon, make_runner=make_runner, log=log
+            mission=mission,
+            driver=d,
+            horizon=horizon,
+            make_runner=make_runner,
+            log=log,
+            interrupt=interrupt,
         )
     finally:
         log.close()
@@ -235,3 +240,38 @@ def test_blind_landing_ends_with_motors_off(mode):
     else:
         z = [c.z for c in cmds[:first_none]]
         assert z[0] == pytest.approx(0.8) and z[-1] == 0.0 and np.all(np.diff(z) <= 0)
+
+
+class InterruptingDriver(WrappedDriver):
+    """Raises the interrupt flag (as the SIGINT handler does) at the given clock times."""
+
+    def __init__(self, inner, interrupt, at: tuple[float, ...]) -> None:
+        super().__init__(inner)
+        self.interrupt, self.pending = interrupt, list(at)
+
+    def latest_pose(self):
+        if self.pending and self._t() >= self.pending[0]:
+            self.pending.pop(0)
+            self.interrupt.set()
+        return self.inner.latest_pose()
+
+
+def test_interrupt_lands_and_a_second_one_stops_the_motors():
+    from groundstation.flight.loop import Interrupt
+
+    once = Interrupt()
+    result = _fly(HOVER, interrupt=once, driver_wrap=lambda d: InterruptingDriver(d, once, (9.0,)))
+    assert result.failsafe.reason is FailsafeReason.INTERRUPT
+    assert result.records[-1].phase == Phase.LAND.value
+    assert result.records[-1].position[2] < 0.1
+    landed_after = len(result.records)
+
+    twice = Interrupt()
+    result = _fly(
+        HOVER, interrupt=twice, driver_wrap=lambda d: InterruptingDriver(d, twice, (9.0, 10.0))
+    )
+    assert result.failsafe.reason is FailsafeReason.INTERRUPT
+    assert twice.count == 2
+    # the landing was cut short by the second interrupt: motors stopped mid-air
+    assert len(result.records) < landed_after
+    assert result.records[-1].position[2] > 0.3

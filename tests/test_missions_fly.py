@@ -122,3 +122,28 @@ def test_parallel_axis_pool_flies_the_same_mission(tmp_path):
     # Lock-step and seeded: the same controllers on the same states give the same inputs.
     assert parallel["ISE"] == pytest.approx(serial["ISE"], rel=1e-9)
     assert parallel["E"] == pytest.approx(serial["E"], rel=1e-9)
+
+
+@pytest.mark.slow
+def test_main_mission_in_real_time(tmp_path):
+    """The README's main job on the default (real-time) simulated Crazyflie: about 45 s.
+
+    Deselected by default (wall-clock bound); the counts depend on the machine's load,
+    so only the contract is checked: exit 0, at least 2 950 control actions in 30 s.
+    """
+    metrics = tmp_path / "m.json"
+    result = CliRunner().invoke(
+        app,
+        [
+            "fly",
+            str(ROOT / "missions" / "lab_lemniscate_eic.toml"),
+            "--log",
+            str(tmp_path / "rt.mcap"),
+            "--metrics",
+            str(metrics),
+        ],
+    )
+    assert result.exit_code == 0, result.output
+    doc = json.loads(metrics.read_text())
+    print(result.stdout)
+    assert doc["control_actions"] >= 2950
