@@ -83,6 +83,10 @@ class SimEngine:
     def advance(self, t: float, *, drain_timeout: float = 5.0) -> None:
         """Lock-step: advance to ``t`` [s], deliver what is due, wait until the host took it."""
         sim = self.sim
+        if self.drain is not None:
+            # first let cflib finish what it is doing (e.g. answering a log-block "created"
+            # with "start"), so that requests sent before this call take effect before t
+            self.drain(drain_timeout)
         with sim.lock:
             while True:
                 target = t
