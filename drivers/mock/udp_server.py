@@ -40,7 +40,7 @@ class UdpCrazyflieServer:
         lockstep: bool = False,
         faults: Faults | None = None,
     ) -> None:
-        if not 1 <= port <= 65535:
+        if not 0 <= port <= 65535:  # 0: any free port
             raise UserInputError(f"--port {port} is not a UDP port; give 1..65535, e.g. 19850")
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         try:

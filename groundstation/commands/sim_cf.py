@@ -31,6 +31,8 @@ def sim_cf_command(
     from drivers.mock.udp_server import UdpCrazyflieServer
     from groundstation.errors import UserInputError
 
+    if not 1 <= port <= 65535:
+        raise UserInputError(f"--port {port} is not a UDP port; give 1..65535, e.g. 19850")
     try:
         parsed = parse_mock_uri("mock://0" + (f"?{faults.lstrip('?')}" if faults else ""))
     except UserInputError as exc:
