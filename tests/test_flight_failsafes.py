@@ -49,7 +49,9 @@ def _valid_closed_log(path: Path):
 
 
 def test_silent_device_times_out(tmp_path):
-    mission = _mission(tmp_path, HOVER, "\n[failsafe]\nconnect_timeout_s = 1.0\n")
+    mission = _mission(
+        tmp_path, HOVER, replace=("connect_timeout_s = 10.0", "connect_timeout_s = 1.0")
+    )
     log = tmp_path / "silent.mcap"
     started = time.monotonic()
     result = _fly([str(mission), "--uri", "mock://0?silent=1", "--log", str(log)])
