@@ -81,8 +81,16 @@ def _fly(
     m = load_mission(mission_path)
     uri = uri or m.uri
     check_uri(uri)  # exit 2 for an unknown scheme or a bad mock:// fault parameter
-    if metrics_path is not None and metrics_path.is_dir():
-        raise UserInputError(f"--metrics {metrics_path} is a directory; give a file like m.json")
+    if metrics_path is not None:
+        if metrics_path.is_dir():
+            raise UserInputError(
+                f"--metrics {metrics_path} is a directory; give a file like m.json"
+            )
+        if not metrics_path.parent.is_dir():
+            raise UserInputError(
+                f"--metrics {metrics_path}: directory {metrics_path.parent} does not exist; "
+                "create it or choose another path"
+            )
     if log_path is None:
         log_path = default_log_path(m.name)
     opts = m.controller.options
