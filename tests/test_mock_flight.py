@@ -201,3 +201,16 @@ def test_estimator_reset_converges_in_lockstep():
         # ten 500 ms samples spanning < 0.001 after the variance decayed (τ = 0.3 s)
         assert 4.5 <= took <= 10.0
         assert get_simulated_crazyflie(6).estimator.var < 1e-3
+
+
+def test_cflib_reset_estimator_works_in_real_time(capsys):
+    """cflib.utils.reset_estimator: ten 500 ms variance samples spanning < 0.001 (≈ 5 s)."""
+    from cflib.utils.reset_estimator import reset_estimator
+
+    with SyncCrazyflie("mock://10", cf=Crazyflie()) as scf:
+        scf.wait_for_params()
+        reset_estimator(scf)
+        assert "success" in capsys.readouterr().out
+        sim = get_simulated_crazyflie(10)
+        assert sim.param_value("kalman.resetEstimation") == 0.0
+        assert sim.estimator.var < 1e-3
