@@ -37,7 +37,7 @@ from cflib.utils.encoding import compress_quaternion
 
 from drivers.mock.faults import Faults
 from groundstation.sim.onboard import Setpoint, SetpointKind
-from groundstation.sim.quadrotor import Quadrotor, QuadrotorParams
+from groundstation.sim.quadrotor import Quadrotor, QuadrotorParams, QuadrotorState
 
 logger = logging.getLogger(__name__)
 
@@ -359,6 +359,11 @@ class SimulatedCrazyflie:
             self.quad.motors_enabled = False
         else:
             self.quad.motors_enabled = not (self.supervisor.locked or self.quad.crashed)
+
+    def true_state(self) -> QuadrotorState:
+        """The plant's true state, read consistently (under :attr:`lock`)."""
+        with self.lock:
+            return self.quad.state
 
     def param_value(self, full_name: str) -> float:
         """Current value of a parameter (for tests and the UDP server)."""

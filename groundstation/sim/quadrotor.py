@@ -24,7 +24,9 @@ Integration: semi-implicit Euler at 1 kHz (the on-board attitude loops run
 every second physics step, 500 Hz; the position loops every tenth, 100 Hz).
 The on-board loops see a Lighthouse-like estimate: true state plus mm-level
 white jitter and a cm-level slowly varying bias (first-order Gauss–Markov),
-seeded. Scalars are plain floats for speed: one physics step is a few µs.
+seeded; the attitude and body rates they see are the true ones (a Crazyflie's
+IMU-based attitude is far better than its position). Scalars are plain floats
+for speed: one physics step takes about 7 µs.
 """
 
 from __future__ import annotations
