@@ -61,6 +61,7 @@ class SimEngine:
         if self.lockstep or self._thread is not None:
             return
         self._t0 = time.monotonic() - self.sim.t
+        self.sim.stamp_time = self.wall_sim_time
         self._thread = threading.Thread(target=self._run, name="SimCrazyflieRealtime", daemon=True)
         self._thread.start()
 

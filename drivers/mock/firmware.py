@@ -233,6 +233,10 @@ class SimulatedCrazyflie:
         self.supervisor = Supervisor()
         self.thrust_locked = True
         self.last_setpoint_t: float | None = None
+        self.stamp_time: Callable[[], float] = lambda: self.quad.t
+        """Simulated time at which a setpoint counts as received (the engine's wall-clock
+        time base in real time, so that a simulation thread starved of CPU does not
+        trip the watchdog on setpoints that did arrive in time)."""
         self.watchdog_stage = 0  # 0 fresh, 1 levelled, 2 shut down
         self._next_housekeeping = 0.0
         self._loss_rng = random.Random(self.faults.seed + 7919)
@@ -701,7 +705,7 @@ class SimulatedCrazyflie:
         if self.supervisor.locked or self.quad.crashed:
             return False
         self.setpoints_received += 1
-        self.last_setpoint_t = self.t
+        self.last_setpoint_t = self.stamp_time()
         self.watchdog_stage = 0
         return True
 
@@ -734,13 +738,13 @@ class SimulatedCrazyflie:
                 (remain_ms,) = struct.unpack("<I", data[1:5])
                 if self.last_setpoint_t is not None:
                     # the current setpoint stays valid for remain_ms, then the watchdog runs
-                    self.last_setpoint_t = self.t + remain_ms / 1000.0 - WATCHDOG_LEVEL_S
+                    self.last_setpoint_t = self.stamp_time() + remain_ms / 1000.0 - WATCHDOG_LEVEL_S
             return
         if channel != 0 or not data:
             return
         kind = data[0]
         if kind == 0:  # stop
-            self.last_setpoint_t = self.t
+            self.last_setpoint_t = self.stamp_time()
             self.quad.set_setpoint(Setpoint(SetpointKind.STOP))
             return
         if kind in (7, 8, 9, 10):
