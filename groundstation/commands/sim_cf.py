@@ -11,6 +11,12 @@ from groundstation.commands.common import handle_errors
 logger = logging.getLogger(__name__)
 
 
+def threading_is_main() -> bool:
+    import threading
+
+    return threading.current_thread() is threading.main_thread()
+
+
 @handle_errors
 def sim_cf_command(
     port: int = typer.Option(19850, "--port", help="UDP port (cflib scans 19850-19859)."),
@@ -38,6 +44,11 @@ def sim_cf_command(
     except UserInputError as exc:
         raise UserInputError(f"--faults: {exc}") from None
     server = UdpCrazyflieServer(port, host=host, lockstep=lockstep, faults=parsed.faults)
+    import signal
+
+    if threading_is_main():
+        # SIGTERM (e.g. from a process manager) stops as cleanly as Ctrl-C
+        signal.signal(signal.SIGTERM, lambda *_: server.stop())
     mode = "lock-step (10 ms per setpoint)" if server.lockstep else "real time"
     typer.echo(f"simulated Crazyflie on {server.uri} ({mode}); Ctrl-C to stop", err=True)
     try:
