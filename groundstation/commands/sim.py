@@ -61,8 +61,8 @@ def sim_command(
     trajectory: Annotated[TrajectoryChoice, typer.Option(help="Reference.")] = (
         TrajectoryChoice.LEMNISCATE
     ),
-    omega: Annotated[float, typer.Option(help="Angular rate ω of the reference [rad/s].")] = 0.6,
-    duration: Annotated[float, typer.Option(help="Simulated time [s].")] = 60.0,
+    omega: Annotated[float, typer.Option(help="Angular rate ω of the reference, rad/s.")] = 0.6,
+    duration: Annotated[float, typer.Option(help="Simulated time, s.")] = 60.0,
     seed: Annotated[int, typer.Option(help="Seed of the measurement noise.")] = 0,
     noise: Annotated[bool, typer.Option("--noise", help="Add seeded measurement noise.")] = False,
     parallel: Annotated[
