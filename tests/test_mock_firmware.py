@@ -302,3 +302,16 @@ def test_dropout_stops_the_pose_and_lighthouse_status():
     assert not [t for t in times[1] if 1.0 <= t < 1.5]
     assert len(times[1]) == 200 - 50
     assert all(s == (0 if 1.0 <= t < 1.5 else 2) for t, s in status)
+
+
+def test_estimator_reset_restarts_at_the_initial_position_and_reconverges():
+    sim = SimulatedCrazyflie()
+    sim.handle(2, 2, struct.pack("<Hf", param_id(sim, "kalman.initialX"), 1.0))
+    sim.handle(2, 2, struct.pack("<HB", param_id(sim, "kalman.resetEstimation"), 1))
+    est = sim.quad.estimate.position
+    assert est[0] == pytest.approx(1.0, abs=0.01)  # restarts at kalman.initialX
+    sim.advance_to(0.3)  # one time constant
+    off = sim.quad.estimate.position[0] - sim.true_state().position[0]
+    assert off == pytest.approx(math.exp(-1.0), abs=0.05)
+    sim.advance_to(3.0)
+    assert abs(sim.quad.estimate.position[0] - sim.true_state().position[0]) < 0.03

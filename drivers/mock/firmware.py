@@ -357,6 +357,8 @@ class SimulatedCrazyflie:
     def _on_reset_estimation(self, v: float) -> None:
         if v:
             self.estimator.reset()
+            initial = tuple(self.param_value(f"kalman.initial{a}") for a in "XYZ")
+            self.quad.reset_estimator(initial, tau=self.estimator.tau)  # type: ignore[arg-type]
 
     def _on_stabilizer_stop(self, v: float) -> None:
         if v:

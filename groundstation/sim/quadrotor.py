@@ -177,6 +177,8 @@ class Quadrotor:
         self.motors_enabled = True
         self._bias = [0.0, 0.0, 0.0]
         self._bias_rate = [0.0, 0.0, 0.0]
+        self._reset_offset = [0.0, 0.0, 0.0]  # [m] estimator re-converging after a reset
+        self._reset_tau = 0.3  # [s]
         self._est_p = list(self._p)
         self._est_v = [0.0, 0.0, 0.0]
         self._update_estimate(0.0)
@@ -263,6 +265,14 @@ class Quadrotor:
         qx, qy, qz, qw = self._q
         return math.atan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
 
+    def reset_estimator(self, initial: tuple[float, float, float], tau: float = 0.3) -> None:
+        """Kalman reset: the estimate restarts at ``initial`` [m] and re-converges to the
+        Lighthouse position with time constant ``tau`` [s]."""
+        self._reset_tau = tau
+        for i in range(3):
+            self._reset_offset[i] = initial[i] - (self._p[i] + self._bias[i])
+        self._update_estimate(0.0)
+
     # -- time ---------------------------------------------------------------
     def advance(self, dt: float) -> None:
         """Advance by ``dt`` seconds (rounded to whole 1 ms physics steps)."""
@@ -283,7 +293,9 @@ class Quadrotor:
         for i in range(3):
             jitter = self._rng.gauss(0.0, p.jitter_std) if self._noise else 0.0
             vj = self._rng.gauss(0.0, p.velocity_jitter_std) if self._noise else 0.0
-            self._est_p[i] = self._p[i] + self._bias[i] + jitter
+            if h > 0.0 and self._reset_offset[i] != 0.0:
+                self._reset_offset[i] *= math.exp(-h / self._reset_tau)
+            self._est_p[i] = self._p[i] + self._bias[i] + jitter + self._reset_offset[i]
             self._est_v[i] = self._v[i] + vj
 
     def _physics_step(self) -> None:
