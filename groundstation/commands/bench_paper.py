@@ -10,14 +10,12 @@ from typing import Annotated
 
 import typer
 
-from groundstation.commands.bench import bench_app
 from groundstation.commands.common import handle_errors
 from groundstation.errors import UserInputError
 
 logger = logging.getLogger(__name__)
 
 
-@bench_app.command("paper")
 @handle_errors
 def bench_paper_command(
     quick: Annotated[
