@@ -33,6 +33,7 @@ import math
 from dataclasses import dataclass
 
 from groundstation.records import Command, CommandMode
+from groundstation.rotations import quaternion_from_euler, yaw_from_quaternion  # noqa: F401  (re-exported)
 
 THRUST_CURVE = (2.130295e-11, 1.032633e-6, 5.484560e-4)
 """(a, b, c) of the per-motor thrust f = a pwm² + b pwm + c [N] (Förster 2015)."""
@@ -129,23 +130,3 @@ def euler_from_log_degrees(
 ) -> tuple[float, float, float]:
     """Right-handed (φ, θ, ψ) [rad] from ``stateEstimate.roll/pitch/yaw`` (pitch inverted)."""
     return math.radians(roll_deg), -math.radians(pitch_deg), math.radians(yaw_deg)
-
-
-def quaternion_from_euler(
-    roll: float, pitch: float, yaw: float
-) -> tuple[float, float, float, float]:
-    """(x, y, z, w) of the body → world rotation R = R_z(ψ) R_y(θ) R_x(φ)."""
-    cr, sr = math.cos(roll / 2), math.sin(roll / 2)
-    cp, sp = math.cos(pitch / 2), math.sin(pitch / 2)
-    cy, sy = math.cos(yaw / 2), math.sin(yaw / 2)
-    return (
-        sr * cp * cy - cr * sp * sy,
-        cr * sp * cy + sr * cp * sy,
-        cr * cp * sy - sr * sp * cy,
-        cr * cp * cy + sr * sp * sy,
-    )
-
-
-def yaw_from_quaternion(qx: float, qy: float, qz: float, qw: float) -> float:
-    """ψ [rad] of a body → world quaternion (ZYX Euler convention)."""
-    return math.atan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))

@@ -39,6 +39,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from groundstation.rotations import euler_from_quaternion as quaternion_to_rpy
+from groundstation.rotations import quaternion_from_euler as rpy_to_quaternion
 from groundstation.sim.onboard import (
     ATTITUDE_RATE_HZ,
     POSITION_RATE_HZ,
@@ -113,28 +115,6 @@ class PoseEstimate:
     velocity: NDArray[np.float64]  # (3,) [m/s, world]
     quaternion: NDArray[np.float64]  # (4,) x, y, z, w
     rpy: NDArray[np.float64]  # (3,) [rad], right-handed
-
-
-def quaternion_to_rpy(qx: float, qy: float, qz: float, qw: float) -> tuple[float, float, float]:
-    """Right-handed ZYX Euler angles (roll, pitch, yaw) [rad] of a unit quaternion."""
-    roll = math.atan2(2.0 * (qw * qx + qy * qz), 1.0 - 2.0 * (qx * qx + qy * qy))
-    s = 2.0 * (qw * qy - qz * qx)
-    pitch = math.asin(max(-1.0, min(1.0, s)))
-    yaw = math.atan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
-    return roll, pitch, yaw
-
-
-def rpy_to_quaternion(roll: float, pitch: float, yaw: float) -> tuple[float, float, float, float]:
-    """Unit quaternion (x, y, z, w) of right-handed ZYX Euler angles [rad]."""
-    cr, sr = math.cos(roll / 2), math.sin(roll / 2)
-    cp, sp = math.cos(pitch / 2), math.sin(pitch / 2)
-    cy, sy = math.cos(yaw / 2), math.sin(yaw / 2)
-    return (
-        sr * cp * cy - cr * sp * sy,
-        cr * sp * cy + sr * cp * sy,
-        cr * cp * sy - sr * sp * cy,
-        cr * cp * cy + sr * sp * sy,
-    )
 
 
 class Quadrotor:
