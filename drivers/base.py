@@ -11,13 +11,21 @@ so that a lock-step simulation and a real radio look the same to the loop.
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
 
+from groundstation.errors import FlightError
 from groundstation.flight.clock import Clock
 from groundstation.records import Command
+
+Cancel = Callable[[], bool]
+"""Polled during connect and preflight: True once the user asked to stop (SIGINT, SIGTERM)."""
+
+CANCEL_POLL_S = 0.05
+"""[s, wall] longest time a connect or preflight wait goes without polling its ``cancel``."""
 
 
 @dataclass(frozen=True)
@@ -49,6 +57,10 @@ class LinkLostError(RuntimeError):
     """The link to the vehicle is gone; nothing more can be sent."""
 
 
+class Cancelled(FlightError):
+    """``connect`` or ``preflight`` stopped early because ``cancel()`` became true."""
+
+
 class Driver(ABC):
     """What the loop needs from a vehicle link."""
 
@@ -56,16 +68,20 @@ class Driver(ABC):
     clock: Clock  # the flight clock; may change at connect (a simulated device's own clock)
 
     @abstractmethod
-    def connect(self, timeout_s: float) -> None:
+    def connect(self, timeout_s: float, cancel: Cancel | None = None) -> None:
         """Open the link and wait at most ``timeout_s`` for it to be ready.
 
         Raises groundstation.errors.ConnectTimeoutError when nothing answers in time,
-        FlightError for any other connection failure.
+        :class:`Cancelled` (link closed again) within ``CANCEL_POLL_S`` of ``cancel()``
+        turning true, FlightError for any other connection failure.
         """
 
     @abstractmethod
-    def preflight(self, estimator_timeout_s: float) -> PreflightInfo:
-        """Reset the estimator, wait for it to converge, read battery and Lighthouse status."""
+    def preflight(self, estimator_timeout_s: float, cancel: Cancel | None = None) -> PreflightInfo:
+        """Reset the estimator, wait for it to converge, read battery and Lighthouse status.
+
+        Raises :class:`Cancelled` within about ``CANCEL_POLL_S`` of ``cancel()`` turning true.
+        """
 
     @abstractmethod
     def arm(self) -> None:

@@ -28,7 +28,15 @@ from urllib.parse import urlsplit
 
 import numpy as np
 
-from drivers.base import Driver, LinkLostError, PoseSample, PreflightInfo
+from drivers.base import (
+    CANCEL_POLL_S,
+    Cancel,
+    Cancelled,
+    Driver,
+    LinkLostError,
+    PoseSample,
+    PreflightInfo,
+)
 from drivers.conventions import setpoint_args
 from groundstation.errors import ConnectTimeoutError, FlightError, UserInputError
 from groundstation.flight.clock import Clock, MonotonicClock
@@ -98,6 +106,7 @@ class CflibDriver(Driver):
         self._failed: str | None = None
         self._blocks: list = []
         self._closed = False
+        self._cancel: Cancel | None = None
 
     # -- cflib callbacks (incoming-packet thread: copy numbers only) ----------------------
     def _on_pose(self, timestamp, data, logconf) -> None:
@@ -156,7 +165,7 @@ class CflibDriver(Driver):
             self._lost = "disconnected"
 
     # -- Driver ----------------------------------------------------------------------------
-    def connect(self, timeout_s: float) -> None:
+    def connect(self, timeout_s: float, cancel: Cancel | None = None) -> None:
         check_uri(self.uri)
         init_cflib_drivers(self.uri)
         # cflib logs connection failures with tracebacks (and warns about the missing TOC
@@ -172,7 +181,19 @@ class CflibDriver(Driver):
         self._cf = cf
         start = time.monotonic()
         cf.open_link(self.uri)
-        if not self._connected.wait(timeout_s):
+        # Wait in short slices: a signal handler only runs between them, and a cancel
+        # (Ctrl-C, SIGTERM) must end a wait for a silent device at once.
+        deadline = start + timeout_s
+        while not self._connected.is_set():
+            if cancel is not None and cancel():
+                self._closed = True
+                self._safe_close_link()
+                raise Cancelled(f"connecting to {self.uri} cancelled; the link is closed")
+            remaining = deadline - time.monotonic()
+            if remaining <= 0.0:
+                break
+            self._connected.wait(min(CANCEL_POLL_S, remaining))
+        if not self._connected.is_set():
             self._closed = True
             self._safe_close_link()
             raise ConnectTimeoutError(
@@ -252,13 +273,26 @@ class CflibDriver(Driver):
             logger.warning("setting %s failed: %s", name, exc)
             return False
 
+    def _check_cancel(self) -> None:
+        if self._cancel is not None and self._cancel():
+            raise Cancelled(f"preflight of {self.uri} cancelled")
+
     def _wait(self, seconds: float) -> None:
         end = self.clock.now() + seconds
         # 1 µs slack: a simulated clock may stop a rounding error short of its target
         while self.clock.now() < end - 1e-6:
+            self._check_cancel()
             self.clock.sleep_until(min(end, self.clock.now() + 0.01))
+        self._check_cancel()
 
-    def preflight(self, estimator_timeout_s: float) -> PreflightInfo:
+    def preflight(self, estimator_timeout_s: float, cancel: Cancel | None = None) -> PreflightInfo:
+        self._cancel = cancel
+        try:
+            return self._preflight(estimator_timeout_s)
+        finally:
+            self._cancel = None
+
+    def _preflight(self, estimator_timeout_s: float) -> PreflightInfo:
         cf = self._cf
         start = self.clock.now()
         # The firmware modes this ground station relies on: the Kalman estimator (Lighthouse)
@@ -268,8 +302,10 @@ class CflibDriver(Driver):
         )
         has_reset = self._param("kalman.resetEstimation", "1")
         if has_reset:
-            self._wait(0.1)
-            self._param("kalman.resetEstimation", "0")
+            try:
+                self._wait(0.1)
+            finally:  # even when cancelled: never leave the reset flag raised
+                self._param("kalman.resetEstimation", "0")
         with self._lock:
             self._variances.clear()
         converged = False
@@ -294,6 +330,7 @@ class CflibDriver(Driver):
         # Wait for a fresh pose sample after the reset.
         self._wait(2 * POSE_PERIOD_MS / 1000)
         deck = False
+        self._check_cancel()
         try:
             el = cf.param.toc.get_element_by_complete_name("deck.bcLighthouse4")
             if el is not None:

@@ -154,8 +154,12 @@ def test_short_pose_dropout_within_the_limit_is_ridden_out(tmp_path):
     assert result.exit_code == 0, result.output
 
 
-def test_sigint_mid_track_lands(tmp_path):
-    log = tmp_path / "sigint.mcap"
+@pytest.mark.parametrize(
+    "signum, source", [(signal.SIGINT, "Ctrl-C"), (signal.SIGTERM, "SIGTERM")], ids=["INT", "TERM"]
+)
+def test_signal_mid_track_lands(tmp_path, signum, source):
+    """SIGINT and SIGTERM alike: a controlled landing, the event, a closed log, exit 1."""
+    log = tmp_path / "signal.mcap"
     exe = Path(sys.executable).parent / "groundstation"
     proc = subprocess.Popen(
         [str(exe), "fly", str(LAB), "--uri", "mock://0?lockstep=1", "--log", str(log)],
@@ -170,7 +174,7 @@ def test_sigint_mid_track_lands(tmp_path):
         for line in proc.stderr:
             seen.append(line)
             if "phase track" in line:
-                proc.send_signal(signal.SIGINT)
+                proc.send_signal(signum)
                 break
         out, err = proc.communicate(timeout=120)
     finally:
@@ -178,7 +182,7 @@ def test_sigint_mid_track_lands(tmp_path):
             proc.kill()
     err = "".join(seen) + err
     assert proc.returncode == 1, err
-    assert "failsafe interrupt" in err
+    assert "failsafe interrupt" in err and f"interrupted ({source})" in err
     assert "Traceback" not in err
     assert "interrupt" in out  # the summary table says how it ended
     flight = _valid_closed_log(log)
@@ -186,6 +190,45 @@ def test_sigint_mid_track_lands(tmp_path):
     assert "track" in phases and phases[-1] == "land"
     assert phases.count("track") < 3000
     assert any("failsafe interrupt" in e.text for e in flight.events)
+
+
+@pytest.mark.parametrize("signum, source", [(signal.SIGTERM, "SIGTERM")], ids=["TERM"])
+def test_signal_while_connecting_to_a_silent_device_ends_the_wait(tmp_path, signum, source):
+    """The connect wait (timeout 60 s) ends on the signal, not on the timeout; log closed."""
+    mission = _mission(
+        tmp_path, HOVER, replace=("connect_timeout_s = 10.0", "connect_timeout_s = 60.0")
+    )
+    log = tmp_path / "connect.mcap"
+    exe = Path(sys.executable).parent / "groundstation"
+    proc = subprocess.Popen(
+        [str(exe), "fly", str(mission), "--uri", "mock://0?silent=1", "--log", str(log)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        cwd=tmp_path,
+    )
+    seen = []
+    try:
+        for line in proc.stderr:
+            seen.append(line)
+            if "phase connect" in line:
+                time.sleep(0.3)  # well inside the connect wait
+                sent = time.monotonic()
+                proc.send_signal(signum)
+                break
+        out, err = proc.communicate(timeout=120)
+        print(f"exit {proc.returncode} {time.monotonic() - sent:.2f} s after the signal")
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    err = "".join(seen) + err
+    assert proc.returncode == 1, err
+    assert f"interrupted ({source}) while connecting" in err
+    assert "no answer" not in err  # it did not sit out the timeout
+    assert "Traceback" not in err
+    flight = _valid_closed_log(log)
+    assert any(f"interrupted ({source}) while connecting" in e.text for e in flight.events)
+    assert not flight.steps
 
 
 def test_unknown_uri_scheme_is_a_user_error(tmp_path):

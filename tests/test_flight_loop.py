@@ -23,6 +23,7 @@ from groundstation.flight.loop import run_mission
 from groundstation.flight.phases import Phase, min_jerk, mission_plan
 from groundstation.flightlog import FlightLogWriter
 from groundstation.flightlog.integrity import verify_log
+from groundstation.flightlog.reader import read_flight_log
 from groundstation.mission import load_mission
 from groundstation.records import CommandMode
 
@@ -275,3 +276,65 @@ def test_interrupt_lands_and_a_second_one_stops_the_motors():
     # the landing was cut short by the second interrupt: motors stopped mid-air
     assert len(result.records) < landed_after
     assert result.records[-1].position[2] > 0.3
+
+
+class InterruptAtClock:
+    """The flight clock, raising ``interrupt`` (as a signal handler would) once it passes ``at``."""
+
+    def __init__(self, inner, interrupt, at: float) -> None:
+        self.inner, self.interrupt, self.at = inner, interrupt, at
+        self.fired_at = math.nan
+
+    def now(self) -> float:
+        t = self.inner.now()
+        if not self.interrupt.is_set() and t >= self.at:
+            self.fired_at = t
+            self.interrupt.set("SIGTERM")
+        return t
+
+    def sleep_until(self, t: float) -> None:
+        self.inner.sleep_until(t)
+
+
+def test_interrupt_during_the_preflight_ends_it_at_once():
+    """Raised 0.3 s into the preflight (the estimator needs ≥ 1 s of variance samples to
+    converge): the preflight stops within a cancel poll, nothing is armed, the log says so."""
+    from groundstation.errors import FlightError
+    from groundstation.flight.loop import Interrupt
+
+    interrupt = Interrupt()
+    driver = CflibDriver(LOCKSTEP)
+    connect = driver.connect
+    clocks = []
+
+    def connect_then_watch(timeout_s, cancel=None):
+        connect(timeout_s, cancel)
+        clocks.append(InterruptAtClock(driver.clock, interrupt, driver.clock.now() + 0.3))
+        driver.clock = clocks[0]
+
+    driver.connect = connect_then_watch
+    stream = io.BytesIO()
+    log = FlightLogWriter.open(stream, metadata={})
+    with pytest.raises(FlightError, match=r"interrupted \(SIGTERM\) during the preflight"):
+        try:
+            run_mission(
+                mission=HOVER,
+                driver=driver,
+                horizon=1,
+                make_runner=None,
+                log=log,
+                interrupt=interrupt,
+            )
+        finally:
+            end = clocks[0].inner.now()
+            log.close()
+    assert verify_log(stream.getvalue()).ok
+    # Simulated time from the interrupt to the end: one cancel poll (10 ms waits), not the
+    # rest of the convergence.
+    assert end - clocks[0].fired_at < 0.05
+    flight = read_flight_log(stream.getvalue())
+    texts = [e.text for e in flight.events]
+    assert any("interrupted (SIGTERM) during the preflight" in t for t in texts)
+    assert not any(t.startswith("preflight:") for t in texts)  # it never finished
+    assert "phase arm" not in texts
+    assert get_simulated_crazyflie(0).quad.controller.setpoint.thrust_pwm == 0.0

@@ -2,7 +2,8 @@
 
 connect → preflight → arm → take off → go to start → track → land → disarm
 → close; the log is written throughout and always closed. A failsafe
-(geofence, stale pose, lost link, controller failure, low battery, Ctrl-C)
+(geofence, stale pose, lost link, controller failure, low battery, Ctrl-C or
+SIGTERM)
 lands and exits 1; a bad mission or option exits 2.
 """
 
@@ -37,6 +38,37 @@ def default_log_path(mission_name: str, directory: Path = Path("logs")) -> Path:
         path = directory / f"{stamp}_{mission_name}-{n}.mcap"
         n += 1
     return path
+
+
+INTERRUPT_SIGNALS: dict[str, str] = {"SIGINT": "Ctrl-C", "SIGTERM": "SIGTERM"}
+"""Signals that end a flight like Ctrl-C, and how messages name them."""
+
+
+def install_interrupt_handlers(interrupt: Any) -> dict[int, Any]:
+    """Route SIGINT and SIGTERM to ``interrupt.set(name)``; returns the previous handlers.
+
+    Only the main thread can install signal handlers; elsewhere (a test runner's
+    worker thread) nothing is installed and ``{}`` is returned.
+    """
+    if threading.current_thread() is not threading.main_thread():
+        return {}
+    previous: dict[int, Any] = {}
+    for name, source in INTERRUPT_SIGNALS.items():
+        signum = getattr(signal, name, None)
+        if signum is None:
+            continue
+
+        def handler(signo: int, frame: Any, source: str = source) -> None:
+            interrupt.set(source)
+
+        previous[signum] = signal.signal(signum, handler)
+    return previous
+
+
+def restore_handlers(previous: dict[int, Any]) -> None:
+    """Put back the handlers ``install_interrupt_handlers`` replaced."""
+    for signum, handler in previous.items():
+        signal.signal(signum, handler if handler is not None else signal.SIG_DFL)
 
 
 def fly_command(
@@ -107,19 +139,20 @@ def _fly(
         "trajectory": m.trajectory.trajectory.name,
         "duration_s": f"{m.trajectory.duration_s:g}",
     }
-    writer = FlightLogWriter.open(
-        log_path, metadata=metadata, mission_text=m.source_text, mission_name=mission_path.name
-    )
     console = Console(stderr=True)
     out = Console()
     interrupt = Interrupt()
-    previous = None
-    if threading.current_thread() is threading.main_thread():
-
-        def on_sigint(signum: int, frame: Any) -> None:
-            interrupt.set()
-
-        previous = signal.signal(signal.SIGINT, on_sigint)
+    # SIGTERM (a service manager, `kill`) is handled exactly like Ctrl-C: land (a second
+    # signal stops the motors), an event in the log, the log closed, exit 1. Installed
+    # before the log is opened so that no signal can leave it unclosed.
+    previous = install_interrupt_handlers(interrupt)
+    try:
+        writer = FlightLogWriter.open(
+            log_path, metadata=metadata, mission_text=m.source_text, mission_name=mission_path.name
+        )
+    except BaseException:
+        restore_handlers(previous)
+        raise
     horizon = window_rows(m.controller.kind, opts)
 
     def make_runner(buffers: dict) -> Any:
@@ -153,9 +186,8 @@ def _fly(
         )
     finally:
         sys.setswitchinterval(switch_interval)
-        if previous is not None:
-            signal.signal(signal.SIGINT, previous)
         writer.close()
+        restore_handlers(previous)
     out.print(summary_table(m, result, run_metrics))
     for line in summary_lines(result, run_metrics):
         out.print(line, highlight=False, soft_wrap=True)

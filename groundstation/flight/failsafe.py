@@ -10,7 +10,7 @@ landing is impossible, with an event in the log and a non-zero exit:
 | lost link | the driver reports the link gone | motor stop (nothing can be sent) |
 | controller failure | a step raises or returns a non-finite input | land with the safety LQR |
 | low battery | filtered voltage below ``low_battery_v`` in flight | land |
-| interrupt | SIGINT (Ctrl-C); a second one stops the motors | land |
+| interrupt | SIGINT (Ctrl-C) or SIGTERM; a second one stops the motors | land |
 
 The safety controller is the setpoint LQR ``u = sat(-K (x - x̄_k))`` with the
 high-gain weights of the axis (a closed form that cannot fail). The blind

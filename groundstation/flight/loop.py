@@ -26,11 +26,11 @@ import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Protocol
+from typing import NoReturn, Protocol
 
 import numpy as np
 
-from drivers.base import Driver, LinkLostError, PoseSample, PreflightInfo
+from drivers.base import Cancelled, Driver, LinkLostError, PoseSample, PreflightInfo
 from drivers.conventions import yaw_from_quaternion
 from groundstation.control.cascade import spatial_attitude_thrust
 from groundstation.control.controller import ControlOutput
@@ -152,18 +152,29 @@ class FlightResult:
 
 
 class Interrupt:
-    """A flag set from a signal handler; counts how often it was raised."""
+    """A flag set from a signal handler; counts how often it was raised and by what.
+
+    ``source`` names the first signal for messages ("Ctrl-C" for SIGINT,
+    "SIGTERM"); SIGTERM and SIGINT are handled alike.
+    """
 
     def __init__(self) -> None:
         self._event = threading.Event()
         self.count = 0
+        self.source = "Ctrl-C"
 
-    def set(self) -> None:
+    def set(self, source: str = "Ctrl-C") -> None:
+        if self.count == 0:
+            self.source = source
         self.count += 1
         self._event.set()
 
     def is_set(self) -> bool:
         return self._event.is_set()
+
+    def wait(self, timeout: float) -> bool:
+        """Wait up to ``timeout`` [s, wall] for the flag; True if it is set."""
+        return self._event.wait(timeout)
 
 
 def _axis_states(pose: PoseSample, axes: tuple[Axis, ...]) -> np.ndarray:
@@ -335,13 +346,17 @@ class FlightLoop:
                         self.failsafe is None
                         or self.failsafe.reason is not FailsafeReason.INTERRUPT
                     ):
-                        self._trigger(FailsafeReason.INTERRUPT, "interrupted (Ctrl-C)")
+                        self._trigger(
+                            FailsafeReason.INTERRUPT, f"interrupted ({self.interrupt.source})"
+                        )
                     why = "second interrupt" if self.interrupt.count >= 2 else "not airborne"
                     self._event("error", f"{why}: motors stopped")
                     self._send(None)
                     break
                 if not landing:
-                    self._trigger(FailsafeReason.INTERRUPT, "interrupted (Ctrl-C): landing")
+                    self._trigger(
+                        FailsafeReason.INTERRUPT, f"interrupted ({self.interrupt.source}): landing"
+                    )
                     land_now = True
             stale = pose is None or (t_now - pose.t) > fs.stale_pose_s
             if stale and not math.isfinite(blind_since):
@@ -551,6 +566,14 @@ def run_mission(
         if on_phase is not None:
             on_phase(phase.value)
 
+    def interrupted(when: str) -> NoReturn:
+        text = (
+            f"failsafe {FailsafeReason.INTERRUPT.value}: interrupted ({interrupt.source}) "
+            f"{when}; nothing flew → {Response.MOTOR_STOP.value}"
+        )
+        log.event(now(), "error", text)
+        raise FlightError(text)
+
     loop: FlightLoop | None = None
     runner: AxisRunner | None = None
     info: PreflightInfo | None = None
@@ -558,16 +581,23 @@ def run_mission(
     try:
         enter(Phase.CONNECT)
         try:
-            driver.connect(fs.connect_timeout_s)
+            if interrupt.is_set():
+                raise Cancelled("cancelled before connecting")
+            driver.connect(fs.connect_timeout_s, cancel=interrupt.is_set)
+        except Cancelled:
+            interrupted("while connecting")
         except FlightError as exc:
             log.event(now(), "error", str(exc))
             raise
         clock = driver.clock
         t0 = clock.now()
         if interrupt.is_set():
-            raise FlightError("interrupted (Ctrl-C) while connecting; nothing flew")
+            interrupted("while connecting")
         enter(Phase.PREFLIGHT)
-        info = driver.preflight(fs.estimator_timeout_s)
+        try:
+            info = driver.preflight(fs.estimator_timeout_s, cancel=interrupt.is_set)
+        except Cancelled:
+            interrupted("during the preflight")
         log.event(
             now(),
             "info",
@@ -601,7 +631,7 @@ def run_mission(
                 f"geofence ({mission.geofence.violation(pose.position)}); move it inside"
             )
         if interrupt.is_set():
-            problems.append("interrupted (Ctrl-C) during the preflight; nothing flew")
+            interrupted("during the preflight")
         if problems:
             text = "preflight failed: " + "; ".join(problems)
             log.event(now(), "error", text)
@@ -610,6 +640,8 @@ def run_mission(
         plan = mission_plan(mission, pose.position, horizon)
         controlled = AXES if mission.command_mode is CommandMode.THRUST else (Axis.X, Axis.Y)
         runner = make_runner({a: plan.buffers[AXES.index(a)] for a in controlled})
+        if interrupt.is_set():
+            interrupted("before arming")
         enter(Phase.ARM)
         driver.arm()
         armed = True
