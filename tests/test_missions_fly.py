@@ -58,6 +58,22 @@ def test_shipped_mission_flies(path, tmp_path):
         assert phase in phases
     assert phases.count("track") == expected
     assert flight.mission_text == path.read_text()
+    # The controller design that flew, per controlled axis: for LQR/IC/eIC the key of the
+    # AxisDesign the control core built (here loaded from its cache).
+    axes = ("x", "y", "z") if mission.command_mode.value == "thrust" else ("x", "y")
+    run = flight.run
+    assert len(run["design_hash"]) == 64
+    assert sorted(k for k in run if k.startswith("design_hash_")) == [
+        f"design_hash_{a}" for a in axes
+    ]
+    if mission.controller.kind.value in ("lqr", "ic", "eic"):
+        from groundstation.control.design import design_axis
+
+        for a in axes:
+            assert run[f"design_hash_{a}"] == design_axis(a, mission.controller.options).key
+    info = CliRunner().invoke(app, ["logs", "info", str(log)])
+    assert info.exit_code == 0, info.output
+    assert f"design_hash={run['design_hash']}" in info.stdout
     assert any("motors stopped" in e.text for e in flight.events)
 
     # The vehicle ended on the floor with its motors off, near the trajectory's end.

@@ -3,8 +3,7 @@
 connect → preflight → arm → take off → go to start → track → land → disarm
 → close; the log is written throughout and always closed. A failsafe
 (geofence, stale pose, lost link, controller failure, low battery, Ctrl-C or
-SIGTERM)
-lands and exits 1; a bad mission or option exits 2.
+SIGTERM) lands and exits 1; a bad mission or option exits 2.
 """
 
 from __future__ import annotations
@@ -104,7 +103,8 @@ def _fly(
     from drivers.cflib_driver import CflibDriver, check_uri
     from groundstation.axis_pool import make_axis_set
     from groundstation.control.factory import window_rows
-    from groundstation.flight.loop import Interrupt, run_mission
+    from groundstation.flight.design_hash import design_metadata
+    from groundstation.flight.loop import Interrupt, controlled_axes, run_mission
     from groundstation.flight.status import LiveStatus
     from groundstation.flight.summary import flight_metrics, summary_lines, summary_table
     from groundstation.flightlog import FlightLogWriter
@@ -138,6 +138,8 @@ def _fly(
         "geofence_max": ",".join(f"{v:g}" for v in m.geofence.hi),
         "trajectory": m.trajectory.trajectory.name,
         "duration_s": f"{m.trajectory.duration_s:g}",
+        # which offline design flew (AxisDesign.key per axis for LQR/IC/eIC)
+        **design_metadata(m.controller.kind, controlled_axes(m.command_mode), opts),
     }
     console = Console(stderr=True)
     out = Console()

@@ -177,6 +177,11 @@ class Interrupt:
         return self._event.wait(timeout)
 
 
+def controlled_axes(mode: CommandMode) -> tuple[Axis, ...]:
+    """The axes our controllers fly: x, y, z in thrust mode; x, y in z-distance mode."""
+    return AXES if mode is CommandMode.THRUST else (Axis.X, Axis.Y)
+
+
 def _axis_states(pose: PoseSample, axes: tuple[Axis, ...]) -> np.ndarray:
     """(n_axes, 2) [m, m/s] axis states of the controlled axes (z: height - 1.25 m)."""
     out = np.empty((len(axes), 2))
@@ -219,7 +224,7 @@ class FlightLoop:
         self.failsafe: FailsafeEvent | None = None
         self.battery = BatteryFilter(Ts=Ts)
         self.phases_reached: list[str] = []
-        self.controlled = AXES if mission.command_mode is CommandMode.THRUST else (Axis.X, Axis.Y)
+        self.controlled = controlled_axes(mission.command_mode)
 
     # -- helpers ------------------------------------------------------------------------
     def _t(self) -> float:
@@ -638,7 +643,7 @@ def run_mission(
             raise FlightError(text)
         assert pose is not None
         plan = mission_plan(mission, pose.position, horizon)
-        controlled = AXES if mission.command_mode is CommandMode.THRUST else (Axis.X, Axis.Y)
+        controlled = controlled_axes(mission.command_mode)
         runner = make_runner({a: plan.buffers[AXES.index(a)] for a in controlled})
         if interrupt.is_set():
             interrupted("before arming")
