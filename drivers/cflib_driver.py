@@ -50,6 +50,7 @@ _drivers_ready = False
 POSE_PERIOD_MS = 10
 STATUS_PERIOD_MS = 100
 VARIANCE_THRESHOLD = 0.001  # cflib.utils.reset_estimator
+PARAM_CONFIRM_S = 1.0  # [s, wall] longest wait for the vehicle to echo a parameter write
 FLIGHT_PARAMETERS = (("stabilizer.estimator", "2"), ("stabilizer.controller", "1"))
 """Set at preflight when the firmware has them: Kalman estimator, PID controller."""
 
@@ -264,11 +265,39 @@ class CflibDriver(Driver):
             self._blocks.append(conf)
 
     def _param(self, name: str, value: str) -> bool:
+        """Set a parameter and wait (wall time, at most PARAM_CONFIRM_S) for the echo.
+
+        cflib sends parameter writes from its own thread; waiting for the vehicle's
+        answer (the update callback) makes the write take effect at a known point of
+        the flight clock: on a lock-step simulation its time stands still meanwhile, so
+        the estimator reset happens at the same simulated time on every run.
+        """
+        param = self._cf.param
+        group, _, short = name.partition(".")
+        confirmed = threading.Event()
+
+        def on_update(complete_name: str, new_value: str) -> None:
+            confirmed.set()
+
         try:
-            if self._cf.param.toc.get_element_by_complete_name(name) is None:
+            if param.toc.get_element_by_complete_name(name) is None:
                 return False
-            self._cf.param.set_value(name, value)
+            param.add_update_callback(group=group, name=short, cb=on_update)
+            try:
+                param.set_value(name, value)
+                end = time.monotonic() + PARAM_CONFIRM_S
+                while not confirmed.wait(min(CANCEL_POLL_S, max(end - time.monotonic(), 0.0))):
+                    self._check_cancel()
+                    if time.monotonic() >= end:
+                        logger.warning(
+                            "%s = %s: no confirmation within %g s", name, value, PARAM_CONFIRM_S
+                        )
+                        break
+            finally:
+                param.remove_update_callback(group=group, name=short, cb=on_update)
             return True
+        except Cancelled:
+            raise
         except Exception as exc:  # noqa: BLE001 - a missing parameter is reported, not fatal
             logger.warning("setting %s failed: %s", name, exc)
             return False
