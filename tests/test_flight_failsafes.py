@@ -147,6 +147,36 @@ def test_pose_dropout_beyond_the_limit_lands_blind(tmp_path):
     assert quad._p[2] < 0.05 and not quad.crashed
 
 
+@pytest.mark.parametrize("base", [HOVER, ROOT / "missions" / "lab_lemniscate_eic_zdistance.toml"])
+def test_pose_back_during_the_blind_landing_lands_closed_loop(tmp_path, base):
+    """A 0.6 s dropout: blind after 0.25 s, the pose returns 0.35 s later mid-air; the rest
+    of the landing is flown closed loop again (safety LQR on the pose), logged as an event."""
+    uri = "mock://0?lockstep=1&dropout_after_s=9&dropout_s=0.6"
+    log = tmp_path / "back.mcap"
+    result = _fly([str(base), "--uri", uri, "--log", str(log)])
+    assert result.exit_code == 1
+    assert "failsafe stale-pose" in result.stderr
+    flight = _valid_closed_log(log)
+    assert any("pose back after" in e.text for e in flight.events)
+    phases = [s.phase for s in flight.steps]
+    first_blind = phases.index("blind-land")
+    after = flight.steps[first_blind:]
+    resumed = next(i for i, s in enumerate(after) if s.phase == "land")
+    assert all(s.phase == "blind-land" for s in after[:resumed])
+    # blind for the rest of the dropout only: 0.6 - 0.25 s, plus the samples that resume it
+    assert 0.3 < after[resumed].t - after[0].t < 0.45
+    # from then on closed loop: every tick has controller outputs computed from the pose,
+    # the last one stops the motors
+    tail = after[resumed:]
+    assert all(s.phase == "land" for s in tail) and tail[-1].command is None
+    assert all(s.axes and np.isfinite(s.axes[0].state).all() for s in tail[:-1])
+    quad = get_simulated_crazyflie(0).quad
+    assert quad._p[2] < 0.1 and not quad.crashed
+    # landed under the point where the pose came back (closed loop holds x, y)
+    back = after[resumed].position
+    assert np.linalg.norm(np.asarray(quad._p[:2]) - back[:2]) < 0.1
+
+
 def test_short_pose_dropout_within_the_limit_is_ridden_out(tmp_path):
     """A 0.1 s gap is below failsafe.stale_pose_s = 0.25 s: the flight completes."""
     uri = "mock://0?lockstep=1&dropout_after_s=9&dropout_s=0.1"

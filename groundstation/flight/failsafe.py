@@ -6,7 +6,7 @@ landing is impossible, with an event in the log and a non-zero exit:
 | reason | detected by | response |
 |---|---|---|
 | geofence | measured position outside the fence box | land (re-planned, back inside) |
-| stale pose | no new pose sample for ``stale_pose_s`` | blind landing (open loop) |
+| stale pose | no new pose sample for ``stale_pose_s`` | blind landing (open loop; see below) |
 | lost link | the driver reports the link gone | motor stop (nothing can be sent) |
 | controller failure | a step raises or returns a non-finite input | land with the safety LQR |
 | low battery | filtered voltage below ``low_battery_v`` in flight | land |
@@ -16,7 +16,9 @@ The safety controller is the setpoint LQR ``u = sat(-K (x - x̄_k))`` with the
 high-gain weights of the axis (a closed form that cannot fail). The blind
 landing holds a level attitude and descends open loop at about the descent
 speed from the last known height (see :func:`blind_landing_command`); then
-the motors stop.
+the motors stop. If fresh pose samples return while it is still in the air,
+the loop logs it and lands the rest of the way closed loop with the safety
+LQR from where the vehicle is.
 """
 
 from __future__ import annotations

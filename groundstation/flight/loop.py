@@ -63,6 +63,8 @@ _OFFSET = np.array([0.0, 0.0, Z_ORIGIN_HEIGHT])  # world → axis coordinates
 YAW_GAIN = 1.0  # [1/s] ψ̇̄ = -k ψ keeps the heading at 0
 YAW_RATE_MAX = math.radians(90.0)  # [rad/s]
 GC_EVERY = 50  # ticks between collections of the young generations during a flight
+RESUME_SAMPLES = 3  # new pose samples, the newest fresh, that end a blind landing
+RESUME_HOLD_S = 0.2  # [s] hold before the descent of a landing resumed from a blind one
 
 
 class FlightLog(Protocol):
@@ -278,9 +280,11 @@ class FlightLoop:
             return Command(CommandMode.THRUST, att.roll, att.pitch, yaw_rate, att.thrust, math.nan)
         return Command(CommandMode.ZDISTANCE, att.roll, att.pitch, yaw_rate, math.nan, ref_z)
 
-    def _landing(self, pose: PoseSample) -> tuple[ReferencePlan, AxisRunner]:
+    def _landing(
+        self, pose: PoseSample, hold_s: float | None = None
+    ) -> tuple[ReferencePlan, AxisRunner]:
         """A landing plan from the current position and the safety LQRs that fly it."""
-        plan = build_plan(landing_segments(self.mission, pose.position, self.Ts), 1)
+        plan = build_plan(landing_segments(self.mission, pose.position, self.Ts, hold_s), 1)
         return plan, SafetyAxes(
             tuple(self.controlled), plan, self.mission.controller.options.preset
         )
@@ -321,6 +325,7 @@ class FlightLoop:
         landing = False  # a failsafe landing is under way
         blind_since = math.nan  # run time the blind landing started
         blind_z = math.nan
+        blind_seq = -1  # pose seq at the last tick of the blind landing that saw a stale pose
         last_pose: PoseSample | None = self.driver.latest_pose()
         airborne = False
         while True:
@@ -377,6 +382,27 @@ class FlightLoop:
                 blind_since = t_run
                 blind_z = last_pose.position[2] if last_pose is not None else m.takeoff.height_m
                 self._enter(Phase.BLIND_LAND.value)
+            if math.isfinite(blind_since):
+                if stale:
+                    blind_seq = pose.seq if pose is not None else -1
+                elif (
+                    pose.seq - blind_seq >= RESUME_SAMPLES
+                    and pose.position[2] > m.landing.cutoff_height_m + 0.03
+                ):
+                    # The pose is back (RESUME_SAMPLES new samples since it was last
+                    # stale, the newest fresh) and the vehicle is still in the air: land
+                    # closed loop from where it is, with the safety LQR.
+                    self._event(
+                        "warning",
+                        f"pose back after {t_run - blind_since:.2f} s of blind landing, at "
+                        f"{np.round(pose.position, 3).tolist()} m: landing closed loop "
+                        "with the safety LQR",
+                    )
+                    blind_since = math.nan
+                    landing = True
+                    plan, runner = self._landing(pose, hold_s=RESUME_HOLD_S)
+                    k = 0
+                    phase = Phase.LAND
             if pose is not None:
                 last_pose = pose
             if not math.isfinite(blind_since) and not landing:
