@@ -78,6 +78,20 @@ def mpc_z() -> AxisController:
     return build_mpc(axis_model(Axis.Z), ControllerOptions())
 
 
+EXACT = ControllerOptions(qp_budget_s=None)
+"""No per-step budget: daqp runs to convergence (up to 5000 iterations a solve)."""
+
+
+@pytest.fixture(scope="module")
+def exact_y() -> AxisController:
+    return build_mpc(axis_model(Axis.Y), EXACT)
+
+
+@pytest.fixture(scope="module")
+def exact_z() -> AxisController:
+    return build_mpc(axis_model(Axis.Z), EXACT)
+
+
 def random_case(rng: np.random.Generator, axis: Axis) -> tuple[np.ndarray, np.ndarray]:
     """A state inside the box and a lemniscate window at a random phase plus noise."""
     m = axis_model(axis)
@@ -115,21 +129,40 @@ def test_tracking_sweep_is_the_unconstrained_optimum(n: int) -> None:
             assert np.allclose(X[n], x, atol=1e-9)
 
 
-def test_u0_and_plan_satisfy_the_constraints(mpc_y: AxisController, mpc_z: AxisController) -> None:
+def test_u0_and_plan_satisfy_the_constraints(
+    exact_y: AxisController,
+    exact_z: AxisController,
+    mpc_y: AxisController,
+    mpc_z: AxisController,
+) -> None:
+    """The exact solver (no budget) returns a feasible optimal plan on every case; under the
+    default budget each step either gives the same input or reports the budget it hit."""
     rng = np.random.default_rng(2)
-    for ctrl, axis in ((mpc_y, Axis.Y), (mpc_z, Axis.Z)):
+    hits = 0
+    for exact, budgeted, axis in ((exact_y, mpc_y, Axis.Y), (exact_z, mpc_z, Axis.Z)):
         m = axis_model(axis)
         for _ in range(10):
             x0, window = random_case(rng, axis)
             window[:, 0] *= rng.uniform(0.5, 1.6)  # sometimes beyond what the input box allows
-            out = ctrl.step(x0, window)
+            out = exact.step(x0, window)
             assert abs(out.u) <= m.u_max
             assert out.status is ControlStatus.OK
-            plan = ctrl.plan(x0, window)
+            plan = exact.plan(x0, window)
             assert plan.outcome is QpOutcome.OPTIMAL
             assert np.max(np.abs(plan.inputs)) <= m.u_max + 1e-9
             assert np.all(np.abs(plan.states[1:]) <= m.x_max + 1e-8)
             assert plan.inputs[0] == pytest.approx(out.u, abs=1e-9)
+            bout = budgeted.step(x0, window)
+            assert abs(bout.u) <= m.u_max
+            if bout.status is ControlStatus.OK:
+                assert bout.u == pytest.approx(out.u, abs=1e-9)
+            else:
+                assert bout.status is ControlStatus.SOLVER_FAILURE
+                assert bout.extra["qp_budget_hit"] == 1.0
+                assert bout.extra["qp_iterations"] <= bout.extra["qp_iteration_cap"]
+                hits += 1
+    # the rng's windows up to 1.6× the lemniscate include steps of hundreds of iterations
+    assert hits > 0
 
 
 def test_cost_never_below_unconstrained_optimum_and_equal_when_inactive(
@@ -169,13 +202,24 @@ def test_closed_loop_on_the_linear_model_respects_constraints(mpc_y: AxisControl
     assert abs(x[0] - lemniscate_window(Axis.Y, 100, 1)[0, 0]) < 0.3  # it caught up
 
 
-def test_infeasible_state_gives_status_and_saturated_input(mpc_y: AxisController) -> None:
-    """1.95 m at 4 m/s towards the 2 m wall cannot stop in time (needs 1.6 m at 5 m/s²)."""
+def test_infeasible_state_gives_status_and_saturated_input(
+    exact_y: AxisController, mpc_y: AxisController
+) -> None:
+    """1.95 m at 4 m/s towards the 2 m wall cannot stop in time (needs 1.6 m at 5 m/s²).
+
+    Certifying that takes daqp more iterations than the default budget allows, so the
+    budgeted controller may report the budget instead (never OK)."""
     m = axis_model(Axis.Y)
     x0 = np.array([1.95, 4.0])
-    out = mpc_y.step(x0, lemniscate_window(Axis.Y, 0, N + 1))
+    out = exact_y.step(x0, lemniscate_window(Axis.Y, 0, N + 1))
     assert out.status is ControlStatus.INFEASIBLE
     assert abs(out.u) <= m.u_max
+    exact_y.reset()
+    mpc_y.reset()
+    out = mpc_y.step(x0, lemniscate_window(Axis.Y, 0, N + 1))
+    assert abs(out.u) <= m.u_max
+    if out.status is not ControlStatus.INFEASIBLE:
+        assert out.status is ControlStatus.SOLVER_FAILURE and out.extra["qp_budget_hit"] == 1.0
     mpc_y.reset()
 
 

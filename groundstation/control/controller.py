@@ -93,6 +93,8 @@ class ControllerOptions:
     mpcmb_weighting: MpcmbWeighting = MpcmbWeighting.SCALED
     mpcmb_tied: bool = False  # the first fine step shares the first coarse move
     reference_solver: bool = False  # MPC/MPCMB: use the CVXPY + Clarabel formulation
+    qp_budget_s: float | None = 0.01  # MPC/MPCMB: QP time budget of an axis step [s]; None: none
+    qp_iteration_limit: int | None = None  # MPC/MPCMB: daqp iterations a step; None: from budget
 
 
 @dataclass(frozen=True)

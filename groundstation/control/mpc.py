@@ -33,6 +33,7 @@ from groundstation.control.qp import (
     LtiStateDelta,
     StageProblem,
     condense,
+    qp_limits,
 )
 from groundstation.errors import UserInputError
 
@@ -92,4 +93,5 @@ def build_mpc(model: AxisModel, options: ControllerOptions) -> AxisController:
         unconstrained=tracker.solve,
         solver=solver,
         state_delta=LtiStateDelta(model.A, model.B, problem.stages),
+        **qp_limits(options),
     )

@@ -47,6 +47,7 @@ from groundstation.control.qp import (
     ExactBoxMpc,
     StageProblem,
     condense,
+    qp_limits,
 )
 from groundstation.errors import UserInputError
 
@@ -153,4 +154,5 @@ def build_mpcmb(model: AxisModel, options: ControllerOptions) -> AxisController:
         unconstrained=_AffineOptimum(cond.Phi, cond.Gamma, *cond.optimum_rows()),
         solver=solver,
         state_delta=DenseStateDelta(cond.state_rows),
+        **qp_limits(options),
     )

@@ -56,8 +56,13 @@ import scipy.linalg
 import scipy.signal
 from numpy.typing import NDArray
 
-from groundstation.control.controller import ControllerKind, ControlOutput, ControlStatus
-from groundstation.errors import DesignError
+from groundstation.control.controller import (
+    ControllerKind,
+    ControllerOptions,
+    ControlOutput,
+    ControlStatus,
+)
+from groundstation.errors import DesignError, UserInputError
 
 logger = logging.getLogger(__name__)
 
@@ -67,6 +72,17 @@ the active set changed; 1e-9 did not."""
 
 _DAQP_ACTIVE = 1  # daqp constraint-state bits (the ``sense`` array)
 _DAQP_LOWER = 2
+_DAQP_EXIT_INFEASIBLE = -1  # daqp exit flags (daqp's constants.h)
+_DAQP_EXIT_ITERLIMIT = -4
+
+ITERATION_LIMIT = 5000
+"""daqp iterations per solve when no budget is given (the limit before budgets existed)."""
+
+CALIBRATION_ITERATIONS = 48
+STALE_FRACTION = 0.25
+"""daqp's working sets count as stale when this step's ``m*`` differs from the last QP
+step's (shifted by one step) by more than this fraction of ``u_max`` somewhere."""
+"""Iterations timed per daqp model at design time to measure the cost of one iteration."""
 
 FEASIBILITY_TOL = 1e-9
 """Slack [same units as the constraint] with which a candidate plan is accepted as feasible
@@ -330,6 +346,8 @@ class QpOutcome(str, Enum):
     OPTIMAL = "optimal"
     INFEASIBLE = "infeasible"
     FAILED = "failed"
+    BUDGET = "budget"
+    """The step's iteration cap (``StepLimits``) was reached before daqp converged."""
 
 
 @dataclass(frozen=True)
@@ -339,17 +357,96 @@ class QpResult:
     delta: NDArray[np.float64]  # (n_m,)
     outcome: QpOutcome
     stage: QpStage
-    iterations: int
+    iterations: int  # daqp iterations of the step, both stages and any retry
     exitflag: int
+    # BUDGET: the input-box relaxation's optimum if that stage converged (its plan meets the
+    # input box but not the state box), else None.
+    box_delta: NDArray[np.float64] | None = None
+    iteration_cap: int = ITERATION_LIMIT  # the cap this step ran under (both stages together)
+
+
+@dataclass(frozen=True)
+class IterationCost:
+    """Wall time of the two daqp models of a ``BoxQpSolver``, measured at design time.
+
+    A solve of ``k`` iterations costs about ``overhead + k · per_iteration`` (the update of
+    the bounds and the call, then iterations whose cost is dominated by the slack check of
+    every constraint: O(n_m²) for the input boxes, O((n_m + 2S) n_m) with the state rows).
+    """
+
+    box_overhead_s: float  # [s] update + solve call of the input-box model
+    box_iteration_s: float  # [s] one input-box iteration
+    full_overhead_s: float  # [s] update + solve call of the full model
+    full_iteration_s: float  # [s] one full-QP iteration
+
+
+@dataclass(frozen=True)
+class StepLimits:
+    """How many daqp iterations one step may spend (both stages together).
+
+    With a time budget ``B`` and the measured ``IterationCost``: the input-box stage may run
+    ``⌊(B - o_box) / t_box⌋`` iterations; after it used ``k`` the full QP may run
+    ``⌊(B - o_box - k·t_box - o_full) / t_full⌋`` (none left: it is not started). An explicit
+    ``iteration_limit`` caps the two stages' sum as well. No budget and no limit: 5000 per solve.
+    """
+
+    budget_s: float | None = None  # [s] time budget of the step's QP work
+    iteration_limit: int | None = None  # daqp iterations of the step, both stages
+    cost: IterationCost | None = None  # required with budget_s
+
+    def __post_init__(self) -> None:
+        if self.budget_s is not None and self.cost is None:
+            raise ValueError("StepLimits: a time budget needs the measured IterationCost")
+
+    @property
+    def bounded(self) -> bool:
+        return self.budget_s is not None or self.iteration_limit is not None
+
+    def box_cap(self) -> int:
+        """Iterations the input-box stage may use."""
+        cap = ITERATION_LIMIT
+        if self.budget_s is not None and self.cost is not None:
+            c = self.cost
+            cap = min(cap, int((self.budget_s - c.box_overhead_s) // c.box_iteration_s))
+        if self.iteration_limit is not None:
+            cap = min(cap, self.iteration_limit)
+        return max(cap, 1)
+
+    def full_cap(self, box_iterations: int) -> int:
+        """Iterations left for the full QP after the input-box stage used ``box_iterations``
+        (0: do not start it)."""
+        cap = ITERATION_LIMIT
+        if self.budget_s is not None and self.cost is not None:
+            c = self.cost
+            left = self.budget_s - c.box_overhead_s - box_iterations * c.box_iteration_s
+            cap = min(cap, int((left - c.full_overhead_s) // c.full_iteration_s))
+        if self.iteration_limit is not None:
+            cap = min(cap, self.iteration_limit - box_iterations)
+        return max(cap, 0)
+
+    def total_cap(self) -> int:
+        """The most iterations a step can spend (the cap reported with a result)."""
+        if not self.bounded:
+            return 2 * ITERATION_LIMIT
+        return max(self.box_cap(), self.full_cap(0))
 
 
 class BoxQpSolver:
     """``min ½ δᵀHδ`` s.t. ``lo_u ≤ δ ≤ hi_u``, ``lo_x ≤ Γ_x δ ≤ hi_x``, by the three stages of
     the module docstring; two daqp workspaces set up once, warm-started by daqp itself (each
     keeps its last working set, which the receding horizon changes little).
+
+    ``limits`` bounds the daqp iterations of one ``solve`` (``StepLimits``); a solve that
+    reaches its cap returns outcome BUDGET and the model that reached it forgets its working
+    set, so the next step starts cold instead of from a half-built set.
     """
 
-    def __init__(self, H: NDArray[np.float64], state_rows: NDArray[np.float64]) -> None:
+    def __init__(
+        self,
+        H: NDArray[np.float64],
+        state_rows: NDArray[np.float64],
+        limits: StepLimits | None = None,
+    ) -> None:
         n = H.shape[0]
         self.n = n
         self.m_x = state_rows.shape[0]
@@ -367,15 +464,99 @@ class BoxQpSolver:
         if flag < 0:
             raise DesignError(f"daqp could not set up the MPC QP (exitflag {flag})")
         for model in (self._bounds, self._full):
-            model.settings = {"primal_tol": DAQP_PRIMAL_TOL, "iter_limit": 5000}
+            model.settings = {"primal_tol": DAQP_PRIMAL_TOL, "iter_limit": ITERATION_LIMIT}
+        self._caps = [ITERATION_LIMIT, ITERATION_LIMIT]  # iter_limit now set on (bounds, full)
         self._sense_u = np.zeros(n, dtype=np.int32)
+        self._cold_u = np.zeros(n, dtype=np.int32)
+        self._cold_full = np.zeros(n + self.m_x, dtype=np.int32)
         self._lo = np.empty(n + self.m_x)
         self._hi = np.empty(n + self.m_x)
+        self.limits = StepLimits()
+        self._box_cap = ITERATION_LIMIT
+        self.set_limits(limits if limits is not None else StepLimits())
+
+    def set_limits(self, limits: StepLimits) -> None:
+        """Bound the iterations of every following ``solve``."""
+        self.limits = limits
+        self._box_cap = limits.box_cap() if limits.bounded else ITERATION_LIMIT
+
+    def _set_cap(self, which: int, cap: int) -> None:
+        if self._caps[which] != cap:
+            model = self._full if which else self._bounds
+            settings = model.settings
+            settings["iter_limit"] = int(cap)
+            model.settings = settings
+            self._caps[which] = cap
 
     def reset(self) -> None:
         """Forget the working sets (next solves start cold)."""
-        self._bounds.update(sense=np.zeros(self.n, dtype=np.int32))
-        self._full.update(sense=np.zeros(self.n + self.m_x, dtype=np.int32))
+        self._bounds.update(sense=self._cold_u)
+        self._full.update(sense=self._cold_full)
+
+    def measure_cost(
+        self,
+        *,
+        box: tuple[NDArray[np.float64], NDArray[np.float64]],
+        full: tuple[NDArray[np.float64], NDArray[np.float64]],
+        repeats: int = 5,
+    ) -> IterationCost:
+        """Time both models on hard instances (design time): ``box = (lo_u, hi_u)`` for the
+        input-box model, ``full = (lo, hi)`` (inputs then state rows) for the full one.
+
+        Pessimistic on purpose (the caps bound a worst case): each model is solved cold with
+        1 and with ``CALIBRATION_ITERATIONS`` iterations allowed (fewer if it converges
+        first), the best of ``repeats``; the extra time per extra iteration is the cost of
+        one iteration (from cold the working set grows, and so does the cost of an iteration:
+        this is the dear end of what a step sees). The overhead is the 1-iteration time, for
+        the input-box model the larger of a cold start and of ``solve``'s start from the
+        bounds ``m*`` violates (which factorises that set first).
+        """
+        measured = []
+        for which, (lo, hi) in ((0, box), (1, full)):
+            model = self._full if which else self._bounds
+            cold = self._cold_full if which else self._cold_u
+            lo = np.ascontiguousarray(lo, dtype=float)
+            hi = np.ascontiguousarray(hi, dtype=float)
+            starts = [cold]
+            if not which:
+                guess = np.zeros(self.n, dtype=np.int32)
+                guess[hi < 0.0] = _DAQP_ACTIVE
+                guess[lo > 0.0] = _DAQP_ACTIVE | _DAQP_LOWER
+                starts.append(guess)
+
+            args = (which, lo, hi, repeats)
+            overhead = max(self._timed_solve(*args, 1, start)[0] for start in starts)
+            t1, _ = self._timed_solve(*args, 1, cold)
+            tk, k = self._timed_solve(*args, CALIBRATION_ITERATIONS, cold)
+            per_iteration = (tk - t1) / (k - 1) if k > 1 else overhead
+            measured += [overhead, max(per_iteration, 1e-7)]
+            model.update(sense=cold)
+        self._set_cap(0, ITERATION_LIMIT)
+        self._set_cap(1, ITERATION_LIMIT)
+        return IterationCost(*measured)
+
+    def _timed_solve(
+        self,
+        which: int,
+        lo: NDArray[np.float64],
+        hi: NDArray[np.float64],
+        repeats: int,
+        cap: int,
+        start: NDArray[np.int32],
+    ) -> tuple[float, int]:
+        """Best CPU time [s] of this thread over ``repeats`` update + solve calls, and the
+        iterations. CPU time, not wall time: other processes on the machine while the
+        controller is designed must not shrink its caps (daqp is single-threaded)."""
+        model = self._full if which else self._bounds
+        self._set_cap(which, cap)
+        best, iters = np.inf, 0
+        for _ in range(repeats):
+            t0 = time.thread_time()
+            model.update(bupper=hi, blower=lo, sense=start)
+            _, _, _, info = model.solve()
+            best = min(best, time.thread_time() - t0)
+            iters = int(info["iterations"])
+        return float(best), iters
 
     def solve(
         self,
@@ -390,9 +571,14 @@ class BoxQpSolver:
         """Stages 2 and 3 (the caller has checked stage 1); ``state_delta(δ) = Γ_x δ``.
 
         ``guess_working_set``: start the input-box solve from the bounds that ``m*`` violates
-        (the clipped unconstrained plan) instead of daqp's last working set; better when that
-        set is stale (the previous steps needed no QP).
+        (the clipped unconstrained plan) instead of daqp's last working set, and the full QP
+        cold; better when those sets are stale (the previous steps needed no QP, or solved a
+        different problem).
         """
+        limits = self.limits
+        bounded = limits.bounded
+        total_cap = limits.total_cap()
+        self._set_cap(0, self._box_cap)
         if guess_working_set:
             sense = self._sense_u
             sense[:] = 0
@@ -403,29 +589,86 @@ class BoxQpSolver:
             self._bounds.update(bupper=hi_u, blower=lo_u)
         delta, _, flag, info = self._bounds.solve()
         iterations = int(info["iterations"])
+        box_delta = None
         if flag >= 1:
             dx = state_delta(delta)
             if np.all(dx <= hi_x + FEASIBILITY_TOL) and np.all(dx >= lo_x - FEASIBILITY_TOL):
-                return QpResult(delta, QpOutcome.OPTIMAL, QpStage.INPUT_BOXES, iterations, flag)
+                return QpResult(
+                    delta, QpOutcome.OPTIMAL, QpStage.INPUT_BOXES, iterations, flag, None, total_cap
+                )
+            box_delta = np.array(delta)
+        elif bounded and flag == _DAQP_EXIT_ITERLIMIT:
+            self._bounds.update(sense=self._cold_u)  # a half-built set: start the next step cold
+            return self._budget(QpStage.INPUT_BOXES, iterations, flag, None, total_cap)
+        full_cap = limits.full_cap(iterations) if bounded else ITERATION_LIMIT
+        if full_cap < 1:
+            return self._budget(QpStage.FULL, iterations, 0, box_delta, total_cap)
         lo, hi = self._lo, self._hi
         lo[: self.n] = lo_u
         hi[: self.n] = hi_u
         lo[self.n :] = lo_x
         hi[self.n :] = hi_x
-        self._full.update(bupper=hi, blower=lo)
+        self._set_cap(1, full_cap)
+        if guess_working_set:
+            self._full.update(bupper=hi, blower=lo, sense=self._cold_full)
+        else:
+            self._full.update(bupper=hi, blower=lo)
         delta, _, flag, info = self._full.solve()
-        if flag < 0 and flag != -1:
-            # A stale working set can be singular or cycle: one cold retry.
-            self._full.update(sense=np.zeros(self.n + self.m_x, dtype=np.int32))
-            delta, _, flag, info = self._full.solve()
-        iterations += int(info["iterations"])
+        used = int(info["iterations"])
+        if flag < 0 and flag not in (_DAQP_EXIT_INFEASIBLE, _DAQP_EXIT_ITERLIMIT):
+            # A stale working set can be singular or cycle: one cold retry, within the cap.
+            left = full_cap - used if bounded else ITERATION_LIMIT
+            if left >= 1:
+                self._set_cap(1, left)
+                self._full.update(sense=self._cold_full)
+                delta, _, flag, info = self._full.solve()
+                used += int(info["iterations"])
+            else:
+                flag = _DAQP_EXIT_ITERLIMIT
+        iterations += used
+        if bounded and flag == _DAQP_EXIT_ITERLIMIT:
+            self._full.update(sense=self._cold_full)  # a half-built set: start the next step cold
+            return self._budget(QpStage.FULL, iterations, flag, box_delta, total_cap)
         if flag >= 1:
             outcome = QpOutcome.OPTIMAL
         else:
-            outcome = QpOutcome.INFEASIBLE if flag == -1 else QpOutcome.FAILED
+            outcome = QpOutcome.INFEASIBLE if flag == _DAQP_EXIT_INFEASIBLE else QpOutcome.FAILED
             # A working set that certified infeasibility is no warm start for the next step.
-            self._full.update(sense=np.zeros(self.n + self.m_x, dtype=np.int32))
-        return QpResult(np.asarray(delta), outcome, QpStage.FULL, iterations, int(flag))
+            self._full.update(sense=self._cold_full)
+        return QpResult(
+            np.asarray(delta), outcome, QpStage.FULL, iterations, int(flag), box_delta, total_cap
+        )
+
+    def _budget(
+        self,
+        stage: QpStage,
+        iterations: int,
+        flag: int,
+        box_delta: NDArray[np.float64] | None,
+        total_cap: int,
+    ) -> QpResult:
+        return QpResult(
+            np.zeros(self.n), QpOutcome.BUDGET, stage, iterations, int(flag), box_delta, total_cap
+        )
+
+
+def qp_limits(options: ControllerOptions) -> dict[str, float | int | None]:
+    """``budget_s`` and ``iteration_limit`` of ``ExactBoxMpc`` from the options, checked."""
+    budget = options.qp_budget_s
+    limit = options.qp_iteration_limit
+    if budget is not None and not (isinstance(budget, int | float) and 0 < budget <= 10.0):
+        raise UserInputError(
+            f"qp_budget_s = {budget!r} must be a time in seconds in (0, 10], for example 0.005, "
+            "or None for no budget"
+        )
+    if limit is not None and not (
+        isinstance(limit, int) and not isinstance(limit, bool) and 1 <= limit <= ITERATION_LIMIT
+    ):
+        raise UserInputError(
+            f"qp_iteration_limit = {limit!r} must be a whole number of daqp iterations in "
+            f"[1, {ITERATION_LIMIT}], or None to derive it from qp_budget_s"
+        )
+    return {"budget_s": None if budget is None else float(budget), "iteration_limit": limit}
 
 
 class DenseStateDelta:
@@ -482,6 +725,17 @@ class ExactBoxMpc:
 
     ``u_0 = (T m)_0``, clipped to the input box (it is inside up to daqp's 1e-9 tolerance);
     on an infeasible or failed QP the unconstrained ``u_0`` saturated to the box.
+
+    **Budget.** With ``budget_s`` the QP work of a step is bounded: at design time both daqp
+    models are timed on hard instances of this problem (``BoxQpSolver.measure_cost``: a
+    reference held beyond the position box for the whole horizon, and one across the whole
+    box), which turns the budget into iteration caps (``StepLimits``); ``iteration_limit``
+    caps the step's iterations directly (and deterministically). A step that reaches its cap
+    has status SOLVER_FAILURE and applies the best input it has: ``u_0`` of the input-box
+    relaxation if that stage converged (inside the input box, state box not guaranteed),
+    else the unconstrained ``u_0`` saturated to the box; ``extra`` records
+    ``qp_budget_hit``, ``qp_iterations``, ``qp_iteration_cap`` and ``qp_fallback`` (1: the
+    relaxation's ``u_0``, 0: the saturated unconstrained one).
     """
 
     def __init__(
@@ -492,9 +746,15 @@ class ExactBoxMpc:
         unconstrained: Unconstrained,
         solver: BoxQpSolver,
         state_delta: StateDelta,
+        budget_s: float | None = None,
+        iteration_limit: int | None = None,
     ) -> None:
         if not np.all(problem.blocking[0, 1:] == 0) or problem.blocking[0, 0] != 1:
             raise DesignError("stage 0 must apply move 0 alone")
+        if budget_s is not None and not budget_s > 0:
+            raise DesignError(f"the QP time budget must be positive, got {budget_s} s")
+        if iteration_limit is not None and iteration_limit < 1:
+            raise DesignError(f"the QP iteration limit must be at least 1, got {iteration_limit}")
         self.kind = kind
         self.problem = problem
         self.horizon = problem.window_rows
@@ -508,6 +768,38 @@ class ExactBoxMpc:
         contiguous = bool(np.array_equal(idx, np.arange(idx.shape[0])))
         self._ref_slice = slice(0, idx.shape[0]) if contiguous else None
         self._qp_last_step = False  # did the previous step need the QP (daqp's set is fresh)?
+        self._m_prev = np.zeros(problem.moves)  # m* of that step
+        # One step later the same plan is the old one shifted by one move (MPC) or, on a
+        # coarse grid, about the old one (MPCMB).
+        self._shift = 1 if np.array_equal(problem.blocking, np.eye(problem.stages)) else 0
+        self.iteration_cost: IterationCost | None = None
+        if budget_s is not None:
+            self.iteration_cost = solver.measure_cost(**self._hard_instances())
+        self.limits = StepLimits(budget_s, iteration_limit, self.iteration_cost)
+        solver.set_limits(self.limits)
+
+    def _hard_instances(
+        self,
+    ) -> dict[str, tuple[NDArray[np.float64], NDArray[np.float64]]]:
+        """QP bounds of two hard steps of this problem, for ``BoxQpSolver.measure_cost``:
+        a reference 25 % beyond the position box for the whole horizon (the state rows bind
+        over most of it), and a reference across the box (the inputs saturate for long)."""
+        p_max = float(self.problem.x_max[0])
+        umax = self._u_max
+
+        def bounds(p0: float, p_ref: float) -> tuple[NDArray, NDArray, NDArray, NDArray]:
+            window = np.zeros((self.horizon, 2))
+            window[:, 0] = p_ref
+            m, X = self._unconstrained(np.array([p0, 0.0]), self._refs(window))
+            Xs = X[1:].reshape(-1)
+            return -umax - m, umax - m, -self._x_hi - Xs, self._x_hi - Xs
+
+        lo_u, hi_u, lo_x, hi_x = bounds(0.75 * p_max, 1.25 * p_max)
+        box_lo, box_hi, _, _ = bounds(-0.9 * p_max, 0.9 * p_max)
+        return {
+            "box": (box_lo, box_hi),
+            "full": (np.concatenate([lo_u, lo_x]), np.concatenate([hi_u, hi_x])),
+        }
 
     def reset(self) -> None:
         self._solver.reset()
@@ -533,41 +825,66 @@ class ExactBoxMpc:
         if np.max(np.abs(m)) <= umax and np.all(Xs <= self._x_hi) and np.all(Xs >= -self._x_hi):
             self._qp_last_step = False
             return m, X, None
+        # daqp's working sets are a good start if the last step solved nearly this problem:
+        # its m* shifted by a step is close to this one (the receding horizon). Otherwise
+        # (a jump of the reference, unrelated problems one after another) they are stale.
+        n, s = m.shape[0], self._shift
+        fresh = (
+            self._qp_last_step
+            and float(np.max(np.abs(m[: n - s] - self._m_prev[s:]))) <= STALE_FRACTION * umax
+        )
+        self._m_prev[:] = m
         result = self._solver.solve(
             lo_u=-umax - m,
             hi_u=umax - m,
             lo_x=-self._x_hi - Xs,
             hi_x=self._x_hi - Xs,
             state_delta=self._state_delta,
-            guess_working_set=not self._qp_last_step,
+            guess_working_set=not fresh,
         )
-        self._qp_last_step = True
+        # The input-box model keeps a fresh working set unless it was the one that hit the cap
+        # (then it starts cold, and guessing from m* is the better cold start).
+        self._qp_last_step = not (
+            result.outcome is QpOutcome.BUDGET and result.stage is QpStage.INPUT_BOXES
+        )
         return m, X, result
+
+    @staticmethod
+    def _applied_moves(m: NDArray[np.float64], result: QpResult | None) -> NDArray[np.float64]:
+        """The plan whose first move the step applies (before clipping)."""
+        if result is None:
+            return m
+        if result.outcome is QpOutcome.OPTIMAL:
+            return m + result.delta
+        if result.outcome is QpOutcome.BUDGET and result.box_delta is not None:
+            return m + result.box_delta
+        return m
 
     def step(self, x: NDArray[np.float64], window: NDArray[np.float64]) -> ControlOutput:
         t0 = time.perf_counter()
         m, _, result = self._solve(x, self._refs(window))
         umax = self._u_max
+        extra = {"qp_stage": 0.0, "qp_iterations": 0.0}
         if result is None:
             u0 = float(m[0])
-            status, stage, iterations = ControlStatus.OK, QpStage.UNCONSTRAINED, 0
+            status = ControlStatus.OK
         else:
-            stage, iterations = result.stage, result.iterations
+            extra["qp_stage"] = float(result.stage)
+            extra["qp_iterations"] = float(result.iterations)
+            u0 = float(self._applied_moves(m, result)[0])
             if result.outcome is QpOutcome.OPTIMAL:
-                u0, status = float(m[0] + result.delta[0]), ControlStatus.OK
+                status = ControlStatus.OK
+            elif result.outcome is QpOutcome.INFEASIBLE:
+                status = ControlStatus.INFEASIBLE
             else:
-                u0 = float(m[0])
-                status = (
-                    ControlStatus.INFEASIBLE
-                    if result.outcome is QpOutcome.INFEASIBLE
-                    else ControlStatus.SOLVER_FAILURE
-                )
+                status = ControlStatus.SOLVER_FAILURE
+            if result.outcome is QpOutcome.BUDGET:
+                extra["qp_budget_hit"] = 1.0
+                extra["qp_iteration_cap"] = float(result.iteration_cap)
+                extra["qp_fallback"] = 0.0 if result.box_delta is None else 1.0
         u0 = min(max(u0, -umax), umax)
         return ControlOutput(
-            u=u0,
-            status=status,
-            solve_time_s=time.perf_counter() - t0,
-            extra={"qp_stage": float(stage), "qp_iterations": float(iterations)},
+            u=u0, status=status, solve_time_s=time.perf_counter() - t0, extra=extra
         )
 
     def plan(self, x: NDArray[np.float64], window: NDArray[np.float64]) -> MpcPlan:
@@ -575,9 +892,7 @@ class ExactBoxMpc:
         x = np.asarray(x, dtype=float)
         m, _, result = self._solve(x, self._refs(window))
         p = self.problem
-        moves = m.copy() if result is None else m + result.delta
-        if result is not None and result.outcome is not QpOutcome.OPTIMAL:
-            moves = m.copy()
+        moves = self._applied_moves(m, result).copy()
         return MpcPlan(
             moves=moves,
             inputs=p.blocking @ moves,
