@@ -75,6 +75,7 @@ def build_mpc(model: AxisModel, options: ControllerOptions) -> AxisController:
 
     ``options.reference_solver`` selects the CVXPY + Clarabel formulation instead.
     """
+    limits = qp_limits(options)  # checked before the (slow) design
     problem = mpc_problem(model, options)
     if options.reference_solver:
         from groundstation.control.mpc_reference import ReferenceMpc
@@ -93,5 +94,5 @@ def build_mpc(model: AxisModel, options: ControllerOptions) -> AxisController:
         unconstrained=tracker.solve,
         solver=solver,
         state_delta=LtiStateDelta(model.A, model.B, problem.stages),
-        **qp_limits(options),
+        **limits,
     )

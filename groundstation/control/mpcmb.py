@@ -141,6 +141,7 @@ class Mpcmb(ExactBoxMpc):
 
 def build_mpcmb(model: AxisModel, options: ControllerOptions) -> AxisController:
     """The move-blocking MPC of one axis; ``options.reference_solver`` selects CVXPY."""
+    limits = qp_limits(options)  # checked before the (slow) design
     problem = mpcmb_problem(model, options)
     if options.reference_solver:
         from groundstation.control.mpc_reference import ReferenceMpc
@@ -154,5 +155,5 @@ def build_mpcmb(model: AxisModel, options: ControllerOptions) -> AxisController:
         unconstrained=_AffineOptimum(cond.Phi, cond.Gamma, *cond.optimum_rows()),
         solver=solver,
         state_delta=DenseStateDelta(cond.state_rows),
-        **qp_limits(options),
+        **limits,
     )

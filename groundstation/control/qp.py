@@ -75,6 +75,14 @@ _DAQP_LOWER = 2
 _DAQP_EXIT_INFEASIBLE = -1  # daqp exit flags (daqp's constants.h)
 _DAQP_EXIT_ITERLIMIT = -4
 
+RELAXED_PRIMAL_TOL = 1e-6
+"""Primal tolerance of the one cold retry after daqp declared the full QP infeasible at
+``DAQP_PRIMAL_TOL``: reproduced at y = 1.9 m, v = 1 m/s (braking at 5 m/s² stops exactly at
+the 2 m wall, zero slack) daqp said infeasible at 1e-9 where Clarabel found the plan; at
+1e-8 daqp finds it too (u_0 agrees to 1e-13). Clarabel also reports "optimal" for
+v = 1 + 1e-10 … 1 + 1e-7 (infeasible by 2e-11 … 2e-8 m, inside its tolerance); the retry at
+1e-6 agrees at 1 + 1e-10. A retried plan is accepted only if it meets every bound to 1e-6."""
+
 ITERATION_LIMIT = 5000
 """daqp iterations per solve when no budget is given (the limit before budgets existed)."""
 
@@ -363,6 +371,7 @@ class QpResult:
     # input box but not the state box), else None.
     box_delta: NDArray[np.float64] | None = None
     iteration_cap: int = ITERATION_LIMIT  # the cap this step ran under (both stages together)
+    relaxed: bool = False  # OPTIMAL only at RELAXED_PRIMAL_TOL (the knife-edge retry)
 
 
 @dataclass(frozen=True)
@@ -625,6 +634,28 @@ class BoxQpSolver:
                 used += int(info["iterations"])
             else:
                 flag = _DAQP_EXIT_ITERLIMIT
+        relaxed = False
+        if flag == _DAQP_EXIT_INFEASIBLE:
+            # A working set that certified infeasibility is no warm start for anything.
+            self._full.update(sense=self._cold_full)
+            left = full_cap - used if bounded else ITERATION_LIMIT
+            if left >= 1:
+                # Knife edge: a plan with zero slack (e.g. braking at u_max that stops exactly
+                # at the wall, as the nominal closed loop produces when it holds a plan
+                # against the box) is declared infeasible at 1e-9 by rounding. One cold
+                # retry at RELAXED_PRIMAL_TOL, accepted only if its plan really is within it.
+                self._set_cap(1, left)
+                self._set_primal_tol(RELAXED_PRIMAL_TOL)
+                delta2, _, flag2, info = self._full.solve()
+                self._set_primal_tol(DAQP_PRIMAL_TOL)
+                used += int(info["iterations"])
+                if flag2 >= 1 and self._within(
+                    np.asarray(delta2), lo_u, hi_u, lo_x, hi_x, state_delta, RELAXED_PRIMAL_TOL
+                ):
+                    delta, flag, relaxed = delta2, flag2, True
+                elif flag2 == _DAQP_EXIT_ITERLIMIT:
+                    flag = flag2
+                self._full.update(sense=self._cold_full)
         iterations += used
         if bounded and flag == _DAQP_EXIT_ITERLIMIT:
             self._full.update(sense=self._cold_full)  # a half-built set: start the next step cold
@@ -633,11 +664,38 @@ class BoxQpSolver:
             outcome = QpOutcome.OPTIMAL
         else:
             outcome = QpOutcome.INFEASIBLE if flag == _DAQP_EXIT_INFEASIBLE else QpOutcome.FAILED
-            # A working set that certified infeasibility is no warm start for the next step.
             self._full.update(sense=self._cold_full)
         return QpResult(
-            np.asarray(delta), outcome, QpStage.FULL, iterations, int(flag), box_delta, total_cap
+            np.asarray(delta),
+            outcome,
+            QpStage.FULL,
+            iterations,
+            int(flag),
+            box_delta,
+            total_cap,
+            relaxed,
         )
+
+    def _set_primal_tol(self, tol: float) -> None:
+        settings = self._full.settings
+        settings["primal_tol"] = tol
+        self._full.settings = settings
+
+    @staticmethod
+    def _within(
+        delta: NDArray[np.float64],
+        lo_u: NDArray[np.float64],
+        hi_u: NDArray[np.float64],
+        lo_x: NDArray[np.float64],
+        hi_x: NDArray[np.float64],
+        state_delta: StateDelta,
+        tol: float,
+    ) -> bool:
+        """Does δ meet every bound to ``tol``?"""
+        if np.any(delta > hi_u + tol) or np.any(delta < lo_u - tol):
+            return False
+        dx = state_delta(delta)
+        return bool(np.all(dx <= hi_x + tol) and np.all(dx >= lo_x - tol))
 
     def _budget(
         self,
@@ -874,6 +932,8 @@ class ExactBoxMpc:
             u0 = float(self._applied_moves(m, result)[0])
             if result.outcome is QpOutcome.OPTIMAL:
                 status = ControlStatus.OK
+                if result.relaxed:
+                    extra["qp_relaxed"] = 1.0
             elif result.outcome is QpOutcome.INFEASIBLE:
                 status = ControlStatus.INFEASIBLE
             else:
