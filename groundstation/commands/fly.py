@@ -70,6 +70,15 @@ def restore_handlers(previous: dict[int, Any]) -> None:
         signal.signal(signum, handler if handler is not None else signal.SIG_DFL)
 
 
+def _lockstep(uri: str) -> bool:
+    """A lock-step simulated Crazyflie (``mock://…?lockstep=1``): no real-time loop."""
+    if not uri.startswith("mock://"):
+        return False
+    from drivers.mock.faults import parse_mock_uri
+
+    return bool(parse_mock_uri(uri).faults.lockstep)
+
+
 def fly_command(
     mission: Annotated[Path, typer.Argument(help="Mission file (TOML).")],
     uri: Annotated[
@@ -105,6 +114,7 @@ def _fly(
     from groundstation.control.factory import window_rows
     from groundstation.flight.design_hash import design_metadata
     from groundstation.flight.loop import Interrupt, controlled_axes, run_mission
+    from groundstation.flight.sidecar import Sidecar
     from groundstation.flight.status import LiveStatus
     from groundstation.flight.summary import flight_metrics, summary_lines, summary_table
     from groundstation.flightlog import FlightLogWriter
@@ -169,15 +179,28 @@ def _fly(
     try:
         driver = CflibDriver(uri)
         with LiveStatus(mission_name=m.name, uri=uri, console=console) as status:
-            result = run_mission(
-                mission=m,
-                driver=driver,
-                horizon=horizon,
-                make_runner=make_runner,
-                log=writer,
-                interrupt=interrupt,
-                status=status.update,
-                on_phase=status.phase,
+            # Log writes and the status panel leave the control thread (real time only).
+            sidecar = Sidecar(
+                writer, status=status.update, on_phase=status.phase, synchronous=_lockstep(uri)
+            )
+            try:
+                result = run_mission(
+                    mission=m,
+                    driver=driver,
+                    horizon=horizon,
+                    make_runner=make_runner,
+                    log=sidecar,
+                    interrupt=interrupt,
+                    status=sidecar.status,
+                    on_phase=sidecar.phase,
+                )
+            finally:
+                sidecar.close()  # everything handed over is written before the log is used
+        if sidecar.error is not None:
+            raise FlightError(
+                f"the flight log or the status failed during the flight "
+                f"({type(sidecar.error).__name__}: {sidecar.error}); the flight itself went on "
+                f"to its end; what was written is in {log_path}"
             )
         run_metrics = flight_metrics(m, result, uri=uri)
         doc = run_metrics.to_json()  # exactly the contract's keys, as `sim` writes them
