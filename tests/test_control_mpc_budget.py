@@ -3,10 +3,11 @@
 Claims: the iteration caps honour the cost model they come from; a hard step (a reference held
 beyond the position box for the whole horizon, which the exact solver needs about a thousand
 daqp iterations for) stops at its cap with status SOLVER_FAILURE and an input inside the box;
-the input is the input-box relaxation's optimum when that stage converged; a budget hit leaves
-no trace in the next steps; the ordinary lemniscate closed loop never hits the budget; and the
-knife-edge QP with zero slack that daqp called infeasible is solved. No wall-clock assertions:
-times are printed by ``python -m groundstation.bench.mpc_budget``.
+that input is the move-blocked fallback MPC's (MPC; it keeps the state in the box), else the
+input-box relaxation's optimum when that stage converged; a budget hit leaves no trace in the
+next steps; the ordinary lemniscate closed loop never hits the budget; and the knife-edge QP
+with zero slack that daqp called infeasible is solved. No wall-clock assertions: times are
+printed by ``python -m groundstation.bench.mpc_budget``.
 """
 
 from __future__ import annotations
@@ -99,7 +100,28 @@ def test_hard_step_stops_at_the_cap_with_a_safe_input(
         assert out.extra["qp_iteration_cap"] == cap
         assert 1 <= out.extra["qp_iterations"] <= cap
         assert abs(out.u) <= m.u_max
+        assert out.extra["qp_fallback"] == 2.0  # the move-blocked fallback MPC solved
         x = m.A @ x + m.B[:, 0] * out.u
+    ctrl.reset()
+
+
+@pytest.mark.parametrize("axis", [Axis.Y, Axis.Z])
+def test_budget_limited_closed_loop_stays_in_the_box(
+    axis: Axis, budgeted: dict[Axis, AxisController]
+) -> None:
+    """1.5 s of the reference held beyond the box: every step hits the budget, and the
+    fallback's inputs (whose plans constrain the next state) keep the nominal state inside
+    the box and bring it to rest at the wall, as the exact MPC's optimal plan does."""
+    ctrl = budgeted[axis]
+    m = axis_model(axis)
+    ctrl.reset()
+    x, window = held_outside(axis, ctrl.horizon)
+    for _ in range(150):
+        out = ctrl.step(x, window)
+        assert out.status is ControlStatus.SOLVER_FAILURE and out.extra["qp_fallback"] == 2.0
+        x = m.A @ x + m.B[:, 0] * out.u
+        assert np.all(np.abs(x) <= m.x_max + 1e-9)
+    assert x[0] == pytest.approx(m.x_max[0], abs=1e-3) and abs(x[1]) < 1e-2
     ctrl.reset()
 
 

@@ -21,6 +21,7 @@ full condensed QP with daqp. Infeasible QP → status INFEASIBLE and the unconst
 from __future__ import annotations
 
 import logging
+from dataclasses import replace
 
 import numpy as np
 
@@ -61,6 +62,43 @@ def mpc_problem(model: AxisModel, options: ControllerOptions) -> StageProblem:
     )
 
 
+FALLBACK_ITERATIONS = 200
+"""daqp iterations the fallback move-blocked MPC may use (it needs a dozen or two)."""
+
+
+def fallback_controller(model: AxisModel, options: ControllerOptions) -> ExactBoxMpc | None:
+    """The move-blocked MPC whose ``u_0`` a budget-limited MPC step applies (if it solves).
+
+    MPCMB's default grid and scaled weights (not the ``mpcmb_*`` options, which configure the
+    MPCMB controller), with the blocking pattern cut so that it reads no more than MPC's
+    ``N + 1`` window rows: ``C = ⌊(N - 1)·Ts/Ts2⌋`` coarse stages (39, 7.8 s, at N = 800).
+    Its plan meets the state box at its grid points, which the input-box relaxation does
+    not; None when the horizon is shorter than one coarse stage.
+    """
+    from groundstation.control.mpcmb import build_mpcmb, coarse_ratio
+
+    defaults = ControllerOptions()
+    r = coarse_ratio(model, defaults.mpcmb_coarse_ts)
+    C = (int(options.horizon) - 1) // r
+    pattern: list[int] = []
+    for block in defaults.mpcmb_blocking:
+        take = min(int(block), C - sum(pattern))
+        if take < 1:
+            break
+        pattern.append(take)
+    if not pattern:
+        return None
+    fb_options = replace(
+        defaults,
+        preset=options.preset,
+        mpcmb_blocking=tuple(pattern),
+        qp_budget_s=None,
+        qp_iteration_limit=FALLBACK_ITERATIONS,
+    )
+    fallback = build_mpcmb(model, fb_options)
+    return fallback if isinstance(fallback, ExactBoxMpc) else None
+
+
 def window_rows(options: ControllerOptions) -> int:
     """Rows of the reference window MPC reads: x̄_k … x̄_{k+N} (N + 1)."""
     return int(options.horizon) + 1
@@ -88,6 +126,7 @@ def build_mpc(model: AxisModel, options: ControllerOptions) -> AxisController:
     if logger.isEnabledFor(logging.DEBUG):
         logger.debug("MPC %s: cond(H) = %.3g", model.axis.value, cond.condition_number())
     solver = BoxQpSolver(cond.H, cond.state_rows)
+    budgeted = limits["budget_s"] is not None or limits["iteration_limit"] is not None
     return Mpc(
         kind=ControllerKind.MPC,
         problem=problem,
@@ -95,4 +134,5 @@ def build_mpc(model: AxisModel, options: ControllerOptions) -> AxisController:
         solver=solver,
         state_delta=LtiStateDelta(model.A, model.B, problem.stages),
         **limits,
+        fallback=fallback_controller(model, options) if budgeted else None,
     )

@@ -47,7 +47,7 @@ from __future__ import annotations
 import logging
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from enum import Enum
 
 import daqp
@@ -791,9 +791,12 @@ class ExactBoxMpc:
     caps the step's iterations directly (and deterministically). A step that reaches its cap
     has status SOLVER_FAILURE and applies the best input it has: ``u_0`` of the input-box
     relaxation if that stage converged (inside the input box, state box not guaranteed),
-    else the unconstrained ``u_0`` saturated to the box; ``extra`` records
-    ``qp_budget_hit``, ``qp_iterations``, ``qp_iteration_cap`` and ``qp_fallback`` (1: the
-    relaxation's ``u_0``, 0: the saturated unconstrained one).
+    else the unconstrained ``u_0`` saturated to the box — unless a ``fallback`` controller is
+    given (MPC: a move-blocked MPC on the same window, ``mpc.fallback_controller``) and its
+    QP, a dozen variables, is solved: then its ``u_0``, whose plan meets the state box on its
+    grid. ``extra`` records ``qp_budget_hit``, ``qp_iterations``, ``qp_iteration_cap`` and
+    ``qp_fallback`` (2: the fallback controller's ``u_0``, 1: the relaxation's, 0: the
+    saturated unconstrained one).
     """
 
     def __init__(
@@ -806,6 +809,7 @@ class ExactBoxMpc:
         state_delta: StateDelta,
         budget_s: float | None = None,
         iteration_limit: int | None = None,
+        fallback: ExactBoxMpc | None = None,
     ) -> None:
         if not np.all(problem.blocking[0, 1:] == 0) or problem.blocking[0, 0] != 1:
             raise DesignError("stage 0 must apply move 0 alone")
@@ -830,6 +834,9 @@ class ExactBoxMpc:
         # One step later the same plan is the old one shifted by one move (MPC) or, on a
         # coarse grid, about the old one (MPCMB).
         self._shift = 1 if np.array_equal(problem.blocking, np.eye(problem.stages)) else 0
+        if fallback is not None and fallback.horizon > self.horizon:
+            raise DesignError("the fallback controller reads more window rows than this one")
+        self._fallback = fallback
         self.iteration_cost: IterationCost | None = None
         if budget_s is not None:
             self.iteration_cost = solver.measure_cost(**self._hard_instances())
@@ -862,6 +869,8 @@ class ExactBoxMpc:
     def reset(self) -> None:
         self._solver.reset()
         self._qp_last_step = False
+        if self._fallback is not None:
+            self._fallback.reset()
 
     def _refs(self, window: NDArray[np.float64]) -> NDArray[np.float64]:
         if window.shape[0] < self.horizon:
@@ -942,6 +951,12 @@ class ExactBoxMpc:
                 extra["qp_budget_hit"] = 1.0
                 extra["qp_iteration_cap"] = float(result.iteration_cap)
                 extra["qp_fallback"] = 0.0 if result.box_delta is None else 1.0
+                if self._fallback is not None:
+                    fm, _, fr = self._fallback._solve(x, self._fallback._refs(window))
+                    extra["qp_fallback_iterations"] = 0.0 if fr is None else float(fr.iterations)
+                    if fr is None or fr.outcome is QpOutcome.OPTIMAL:
+                        u0 = float(self._fallback._applied_moves(fm, fr)[0])
+                        extra["qp_fallback"] = 2.0
         u0 = min(max(u0, -umax), umax)
         return ControlOutput(
             u=u0, status=status, solve_time_s=time.perf_counter() - t0, extra=extra
@@ -951,6 +966,16 @@ class ExactBoxMpc:
         """The whole optimiser of this step (for tests, plots and logs; not on the fast path)."""
         x = np.asarray(x, dtype=float)
         m, _, result = self._solve(x, self._refs(window))
+        if result is not None and result.outcome is QpOutcome.BUDGET and self._fallback is not None:
+            fplan = self._fallback.plan(x, window)
+            if fplan.outcome is QpOutcome.OPTIMAL:  # the fallback's plan, on its own grid
+                return replace(
+                    fplan,
+                    outcome=QpOutcome.BUDGET,
+                    stage=result.stage,
+                    iterations=result.iterations,
+                    unconstrained_cost=self.problem.cost(x, window, m),
+                )
         p = self.problem
         moves = self._applied_moves(m, result).copy()
         return MpcPlan(
