@@ -121,6 +121,7 @@ class RunSpeed:
     overruns: int  # steps whose cascade took longer than Ts
     ISE: float  # [m²s] so that a fast but wrong run would show
     E: float
+    solver_failures: int = 0  # axis steps with status SOLVER_FAILURE (MPC: QP budget reached)
 
 
 @dataclass(frozen=True)
@@ -164,6 +165,7 @@ class KindSpeed:
             "wall_s": self.serial.wall_s,
             "setup_s": self.serial.setup_s,
             "overruns": self.serial.overruns,
+            "solver_failures": self.serial.solver_failures,
             "ISE": self.serial.ISE,
             "E": self.serial.E,
             "load_average_1min": self.load_average,
@@ -208,6 +210,7 @@ class KindSpeed:
                 "wall_s": p.wall_s,
                 "setup_s": p.setup_s,
                 "overruns": p.overruns,
+                "solver_failures": p.solver_failures,
                 "ISE": p.ISE,
                 "E": p.E,
             }
@@ -254,6 +257,11 @@ def _run(
         overruns=int(np.count_nonzero(result.compute_s > TS)),
         ISE=float(m.ISE),
         E=float(m.E),
+        solver_failures=int(
+            np.count_nonzero(
+                result.status == list(ControlStatus).index(ControlStatus.SOLVER_FAILURE)
+            )
+        ),
     )
     return result, traj, run
 

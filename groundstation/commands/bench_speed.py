@@ -144,6 +144,7 @@ def bench_speed_command(
         line = (
             f"{r.kind.value}: {r.steps} steps, simulation wall {r.serial.wall_s:.2f} s "
             f"(+ {r.serial.setup_s:.2f} s design), overruns {r.serial.overruns}, "
+            f"solver failures {r.serial.solver_failures}, "
             f"ISE {r.serial.ISE:.4f}, E {r.serial.E:.2f}, load average {r.load_average:.2f}"
         )
         if r.parallel is not None:

@@ -16,6 +16,16 @@ tracking sweep; if it is feasible it is the answer (most steps of a tracking run
 the input-box relaxation with daqp, accepted if its plan meets the state box; else the
 full condensed QP with daqp. Infeasible QP → status INFEASIBLE and the unconstrained
 ``u_0`` (≈ the preview LQR's) saturated to the input box.
+
+Budget (``options.qp_budget_s``, default 10 ms per axis step; ``qp_iteration_limit``): the
+daqp iterations of a step are capped (``qp.StepLimits``). A step that reaches the cap has
+status SOLVER_FAILURE and applies the ``u_0`` of a move-blocked MPC on the same window
+(``fallback_controller``: MPCMB's grid cut to 39 coarse stages, 12 moves, the state box on
+its grid, microseconds), else the input-box relaxation's ``u_0``, else the saturated
+unconstrained one. Measured (``python -m groundstation.bench.mpc_budget``): the reference
+held 25 % beyond the box costs 0.8–1.4 s a step without a budget, at most about 12 ms with
+it, and the closed loop rests at the wall. The ω = 0.6 lemniscate never reaches the cap
+(its cold first step needs 47 input-box iterations, about 4 ms; the cap at 10 ms is ~80).
 """
 
 from __future__ import annotations

@@ -24,7 +24,9 @@ lemniscate, DESIGN.md §3). Constraints: every move in the input box, every pred
 state ``x_1 … x_{C+1}`` in the state box.
 
 Fast exact path: the unconstrained optimum is one affine map of ``(x_k, x̄)``
-(precomputed, about 8 000 multiply-adds), then ``qp.BoxQpSolver`` (daqp).
+(precomputed, about 8 000 multiply-adds), then ``qp.BoxQpSolver`` (daqp). The per-step budget
+(``options.qp_budget_s``) applies as for MPC, but a daqp iteration here costs well under a
+microsecond, so the derived caps are daqp's 5 000 and only ``qp_iteration_limit`` ever binds.
 """
 
 from __future__ import annotations

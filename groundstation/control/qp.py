@@ -26,6 +26,17 @@ the input boxes (simple bounds, cheap); if its plan satisfies the state boxes
 it is optimal for the full problem (a relaxation's optimum that is feasible is
 optimal); (3) otherwise solve the full QP with the state rows.
 
+**Per-step budget** (``StepLimits``, ``ControllerOptions.qp_budget_s``, default 10 ms). A
+full-QP iteration at N = 800 costs about 0.5 ms (every one checks all 2 400 constraint
+rows), and a hard step — a reference held beyond the position box for the whole horizon —
+needs about 1 000 of them cold: 0.8–1.4 s in a 100 Hz loop. So the iterations of a step are
+capped: both daqp models are timed at design time (CPU time, on hard instances of the same
+problem, pessimistically from cold) and the budget becomes an iteration cap per stage. daqp's
+own ``time_limit`` setting exists (exit flag -7) but is checked only every 32 iterations
+(16 ms here): a 5 ms limit stopped after 35 iterations and 34 ms. A capped step returns
+outcome BUDGET; the model that reached its cap forgets its working set. The caps are fixed
+at design time, so a step's result does not depend on the machine's load at run time.
+
 **Unconstrained optimum at N = 800** (``FiniteHorizonTracker``), without an
 ``O(N²)`` product: Anderson & Moore's tracking sweep with the *stationary*
 DARE solution ``P``, ``K = G P A``, ``G = (BᵀPB + R)⁻¹Bᵀ``, ``A_K = A - BK``::
