@@ -98,6 +98,10 @@ ITERATION_LIMIT = 5000
 """daqp iterations per solve when no budget is given (the limit before budgets existed)."""
 
 CALIBRATION_ITERATIONS = 48
+BUDGET_RESERVE = 0.1
+"""Fraction of the step budget the daqp caps leave for the rest of the step (the unconstrained
+optimum, the fallback controller) and for iterations dearer than the calibrated ones."""
+
 STALE_FRACTION = 0.25
 """daqp's working sets count as stale when this step's ``m*`` differs from the last QP
 step's (shifted by one step) by more than this fraction of ``u_max`` somewhere."""
@@ -404,10 +408,11 @@ class IterationCost:
 class StepLimits:
     """How many daqp iterations one step may spend (both stages together).
 
-    With a time budget ``B`` and the measured ``IterationCost``: the input-box stage may run
-    ``⌊(B - o_box) / t_box⌋`` iterations; after it used ``k`` the full QP may run
-    ``⌊(B - o_box - k·t_box - o_full) / t_full⌋`` (none left: it is not started). An explicit
-    ``iteration_limit`` caps the two stages' sum as well. No budget and no limit: 5000 per solve.
+    With a time budget ``B`` (of which daqp gets ``B' = (1 - BUDGET_RESERVE) B``) and the
+    measured ``IterationCost``: the input-box stage may run ``⌊(B' - o_box) / t_box⌋``
+    iterations; after it used ``k`` the full QP may run ``⌊(B' - o_box - k·t_box - o_full) /
+    t_full⌋`` (none left: it is not started). An explicit ``iteration_limit`` caps the two
+    stages' sum as well. No budget and no limit: 5000 per solve.
     """
 
     budget_s: float | None = None  # [s] time budget of the step's QP work
@@ -427,7 +432,8 @@ class StepLimits:
         cap = ITERATION_LIMIT
         if self.budget_s is not None and self.cost is not None:
             c = self.cost
-            cap = min(cap, int((self.budget_s - c.box_overhead_s) // c.box_iteration_s))
+            usable = self.budget_s * (1.0 - BUDGET_RESERVE)
+            cap = min(cap, int((usable - c.box_overhead_s) // c.box_iteration_s))
         if self.iteration_limit is not None:
             cap = min(cap, self.iteration_limit)
         return max(cap, 1)
@@ -438,7 +444,8 @@ class StepLimits:
         cap = ITERATION_LIMIT
         if self.budget_s is not None and self.cost is not None:
             c = self.cost
-            left = self.budget_s - c.box_overhead_s - box_iterations * c.box_iteration_s
+            usable = self.budget_s * (1.0 - BUDGET_RESERVE)
+            left = usable - c.box_overhead_s - box_iterations * c.box_iteration_s
             cap = min(cap, int((left - c.full_overhead_s) // c.full_iteration_s))
         if self.iteration_limit is not None:
             cap = min(cap, self.iteration_limit - box_iterations)
@@ -491,6 +498,9 @@ class BoxQpSolver:
         self._cold_full = np.zeros(n + self.m_x, dtype=np.int32)
         self._lo = np.empty(n + self.m_x)
         self._hi = np.empty(n + self.m_x)
+        # Start (bounds, full) cold at the next solve: folded into that solve's update of the
+        # bounds, because an update of the full model costs about 1 ms at N = 800.
+        self._cold_next = [False, False]
         self.limits = StepLimits()
         self._box_cap = ITERATION_LIMIT
         self.set_limits(limits if limits is not None else StepLimits())
@@ -510,8 +520,7 @@ class BoxQpSolver:
 
     def reset(self) -> None:
         """Forget the working sets (next solves start cold)."""
-        self._bounds.update(sense=self._cold_u)
-        self._full.update(sense=self._cold_full)
+        self._cold_next = [True, True]
 
     def measure_cost(
         self,
@@ -605,8 +614,11 @@ class BoxQpSolver:
             sense[hi_u < 0.0] = _DAQP_ACTIVE
             sense[lo_u > 0.0] = _DAQP_ACTIVE | _DAQP_LOWER
             self._bounds.update(bupper=hi_u, blower=lo_u, sense=sense)
+        elif self._cold_next[0]:
+            self._bounds.update(bupper=hi_u, blower=lo_u, sense=self._cold_u)
         else:
             self._bounds.update(bupper=hi_u, blower=lo_u)
+        self._cold_next[0] = False
         delta, _, flag, info = self._bounds.solve()
         iterations = int(info["iterations"])
         box_delta = None
@@ -618,7 +630,7 @@ class BoxQpSolver:
                 )
             box_delta = np.array(delta)
         elif bounded and flag == _DAQP_EXIT_ITERLIMIT:
-            self._bounds.update(sense=self._cold_u)  # a half-built set: start the next step cold
+            self._cold_next[0] = True  # a half-built set: start the next step cold
             return self._budget(QpStage.INPUT_BOXES, iterations, flag, None, total_cap)
         full_cap = limits.full_cap(iterations) if bounded else ITERATION_LIMIT
         if full_cap < 1:
@@ -629,10 +641,11 @@ class BoxQpSolver:
         lo[self.n :] = lo_x
         hi[self.n :] = hi_x
         self._set_cap(1, full_cap)
-        if guess_working_set:
+        if guess_working_set or self._cold_next[1]:
             self._full.update(bupper=hi, blower=lo, sense=self._cold_full)
         else:
             self._full.update(bupper=hi, blower=lo)
+        self._cold_next[1] = False
         delta, _, flag, info = self._full.solve()
         used = int(info["iterations"])
         if flag < 0 and flag not in (_DAQP_EXIT_INFEASIBLE, _DAQP_EXIT_ITERLIMIT):
@@ -648,9 +661,10 @@ class BoxQpSolver:
         relaxed = False
         if flag == _DAQP_EXIT_INFEASIBLE:
             # A working set that certified infeasibility is no warm start for anything.
-            self._full.update(sense=self._cold_full)
+            self._cold_next[1] = True
             left = full_cap - used if bounded else ITERATION_LIMIT
             if left >= 1:
+                self._full.update(sense=self._cold_full)
                 # Knife edge: a plan with zero slack (e.g. braking at u_max that stops exactly
                 # at the wall, as the nominal closed loop produces when it holds a plan
                 # against the box) is declared infeasible at 1e-9 by rounding. One cold
@@ -666,16 +680,15 @@ class BoxQpSolver:
                     delta, flag, relaxed = delta2, flag2, True
                 elif flag2 == _DAQP_EXIT_ITERLIMIT:
                     flag = flag2
-                self._full.update(sense=self._cold_full)
         iterations += used
         if bounded and flag == _DAQP_EXIT_ITERLIMIT:
-            self._full.update(sense=self._cold_full)  # a half-built set: start the next step cold
+            self._cold_next[1] = True  # a half-built set: start the next step cold
             return self._budget(QpStage.FULL, iterations, flag, box_delta, total_cap)
         if flag >= 1:
             outcome = QpOutcome.OPTIMAL
         else:
             outcome = QpOutcome.INFEASIBLE if flag == _DAQP_EXIT_INFEASIBLE else QpOutcome.FAILED
-            self._full.update(sense=self._cold_full)
+            self._cold_next[1] = True
         return QpResult(
             np.asarray(delta),
             outcome,
