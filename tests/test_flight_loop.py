@@ -257,11 +257,29 @@ class InterruptingDriver(WrappedDriver):
         return self.inner.latest_pose()
 
 
-def test_interrupt_lands_and_a_second_one_stops_the_motors():
+def test_interrupt_lands_and_a_second_one_stops_the_motors(monkeypatch):
+    from groundstation.flight import failsafe
     from groundstation.flight.loop import Interrupt
 
+    designs = []  # flight-clock times of the safety LQRs' Riccati solutions
+    clocks = []
+    dare = failsafe.solve_discrete_are
+
+    def counted_dare(*args, **kwargs):
+        designs.append(clocks[0].clock.now() if clocks else math.nan)
+        return dare(*args, **kwargs)
+
+    monkeypatch.setattr(failsafe, "solve_discrete_are", counted_dare)
     once = Interrupt()
-    result = _fly(HOVER, interrupt=once, driver_wrap=lambda d: InterruptingDriver(d, once, (9.0,)))
+
+    def wrap(d):
+        clocks.append(d)
+        return InterruptingDriver(d, once, (9.0,))
+
+    result = _fly(HOVER, interrupt=once, driver_wrap=wrap)
+    # the landing's controllers were designed before take-off, not in the tick that
+    # started the landing
+    assert len(designs) == 3 and max(designs) < 9.0 - 1.0
     assert result.failsafe.reason is FailsafeReason.INTERRUPT
     assert result.records[-1].phase == Phase.LAND.value
     assert result.records[-1].position[2] < 0.1

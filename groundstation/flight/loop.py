@@ -88,9 +88,11 @@ class AxisRunner(Protocol):
 class SafetyAxes:
     """The failsafe landing's controllers: the safety LQR of each axis on a landing plan."""
 
-    def __init__(self, axes: tuple[Axis, ...], plan: ReferencePlan, preset) -> None:
+    def __init__(
+        self, axes: tuple[Axis, ...], plan: ReferencePlan, controllers: dict[Axis, SafetyController]
+    ) -> None:
         self.axes = axes
-        self._ctrl = [SafetyController(a.value, preset) for a in axes]
+        self._ctrl = [controllers[a] for a in axes]
         self._bufs = [plan.buffers[AXES.index(a)] for a in axes]
 
     def step(self, states: np.ndarray, k: int) -> tuple[ControlOutput, ...]:
@@ -227,6 +229,10 @@ class FlightLoop:
         self.battery = BatteryFilter(Ts=Ts)
         self.phases_reached: list[str] = []
         self.controlled = controlled_axes(mission.command_mode)
+        # Designed now, not when a failsafe fires: a DARE per axis (cold: ~25 ms measured)
+        # inside the tick that starts a landing would overrun it.
+        preset = mission.controller.options.preset
+        self.safety = {a: SafetyController(a.value, preset) for a in self.controlled}
 
     # -- helpers ------------------------------------------------------------------------
     def _t(self) -> float:
@@ -285,9 +291,7 @@ class FlightLoop:
     ) -> tuple[ReferencePlan, AxisRunner]:
         """A landing plan from the current position and the safety LQRs that fly it."""
         plan = build_plan(landing_segments(self.mission, pose.position, self.Ts, hold_s), 1)
-        return plan, SafetyAxes(
-            tuple(self.controlled), plan, self.mission.controller.options.preset
-        )
+        return plan, SafetyAxes(tuple(self.controlled), plan, self.safety)
 
     # -- the loop -----------------------------------------------------------------------
     def run(self, plan: ReferencePlan) -> None:
