@@ -22,10 +22,14 @@ daqp iterations of a step are capped (``qp.StepLimits``). A step that reaches th
 status SOLVER_FAILURE and applies the ``u_0`` of a move-blocked MPC on the same window
 (``fallback_controller``: MPCMB's grid cut to 39 coarse stages, 12 moves, the state box on
 its grid, microseconds), else the input-box relaxation's ``u_0``, else the saturated
-unconstrained one. Measured (``python -m groundstation.bench.mpc_budget``): the reference
-held 25 % beyond the box costs 0.8–1.4 s a step without a budget, at most about 12 ms with
-it, and the closed loop rests at the wall. The ω = 0.6 lemniscate never reaches the cap
-(its cold first step needs 47 input-box iterations, about 4 ms; the cap at 10 ms is ~80).
+unconstrained one. Measured (``python -m groundstation.bench.mpc_budget``, 5 runs of 10
+steps): a reference held 25 % beyond the box costs 0.8–1.2 s on the cold step without a
+budget; with the 10 ms budget the steps take 8–9 ms (median), 9–13 ms at most, and the
+closed loop comes to rest at the wall. The ω = 0.6 lemniscate never reaches the cap: its
+cold first step needs 47 input-box iterations (about 4 ms), the cap at 10 ms is 70–80 here.
+A 5 ms budget bounds the hard steps to about 5 ms but cuts that first step (9–12 budget
+hits in the first steps of the lemniscate on y; the fallback then applies the move-blocked
+MPC's input), hence the 10 ms default.
 """
 
 from __future__ import annotations

@@ -29,7 +29,7 @@ optimal); (3) otherwise solve the full QP with the state rows.
 **Per-step budget** (``StepLimits``, ``ControllerOptions.qp_budget_s``, default 10 ms). A
 full-QP iteration at N = 800 costs about 0.5 ms (every one checks all 2 400 constraint
 rows), and a hard step — a reference held beyond the position box for the whole horizon —
-needs about 1 000 of them cold: 0.8–1.4 s in a 100 Hz loop. So the iterations of a step are
+needs about 1 000 of them cold: 0.8–1.2 s in a 100 Hz loop. So the iterations of a step are
 capped: both daqp models are timed at design time (CPU time, on hard instances of the same
 problem, pessimistically from cold) and the budget becomes an iteration cap per stage. daqp's
 own ``time_limit`` setting exists (exit flag -7) but is checked only every 32 iterations
