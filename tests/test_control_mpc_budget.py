@@ -122,6 +122,10 @@ def test_budget_limited_closed_loop_stays_in_the_box(
         x = m.A @ x + m.B[:, 0] * out.u
         assert np.all(np.abs(x) <= m.x_max + 1e-9)
     assert x[0] == pytest.approx(m.x_max[0], abs=1e-3) and abs(x[1]) < 1e-2
+    # plan() of a budget-limited step is the fallback's plan, on its own 7.8 s grid
+    plan = ctrl.plan(x, window)
+    assert plan.outcome is QpOutcome.BUDGET and plan.times[-1] == pytest.approx(0.01 + 39 * 0.2)
+    assert plan.inputs[0] == pytest.approx(ctrl.step(x, window).u, abs=1e-9)
     ctrl.reset()
 
 
