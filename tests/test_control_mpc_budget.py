@@ -75,6 +75,16 @@ def test_caps_respect_the_cost_model() -> None:
                 )
                 assert spent <= budget * (1 + 1e-12)
                 assert kb + kf <= lim.total_cap()
+                for used in (0, kf // 2, kf):  # a cold retry after `used` iterations
+                    kr = lim.retry_cap(kb, used)
+                    if kr >= 1:
+                        spent2 = (
+                            spent
+                            + cost.full_overhead_s
+                            + (used + kr - kf) * (cost.full_iteration_s)
+                        )
+                        assert spent2 <= budget * (1 + 1e-12)
+                        assert kb + used + kr <= max(kb + kf, lim.total_cap())
         if cost.box_overhead_s + cost.box_iteration_s <= budget:
             assert cost.box_overhead_s + kb_max * cost.box_iteration_s <= budget * (1 + 1e-12)
     unbounded = StepLimits()

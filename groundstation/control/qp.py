@@ -98,6 +98,8 @@ ITERATION_LIMIT = 5000
 """daqp iterations per solve when no budget is given (the limit before budgets existed)."""
 
 CALIBRATION_ITERATIONS = 48
+"""Iterations timed per daqp model at design time to measure the cost of one iteration."""
+
 BUDGET_RESERVE = 0.1
 """Fraction of the step budget the daqp caps leave for the rest of the step (the unconstrained
 optimum, the fallback controller) and for iterations dearer than the calibrated ones."""
@@ -105,7 +107,6 @@ optimum, the fallback controller) and for iterations dearer than the calibrated 
 STALE_FRACTION = 0.25
 """daqp's working sets count as stale when this step's ``m*`` differs from the last QP
 step's (shifted by one step) by more than this fraction of ``u_max`` somewhere."""
-"""Iterations timed per daqp model at design time to measure the cost of one iteration."""
 
 FEASIBILITY_TOL = 1e-9
 """Slack [same units as the constraint] with which a candidate plan is accepted as feasible
@@ -391,7 +392,7 @@ class QpResult:
 
 @dataclass(frozen=True)
 class IterationCost:
-    """Wall time of the two daqp models of a ``BoxQpSolver``, measured at design time.
+    """CPU time of the two daqp models of a ``BoxQpSolver``, measured at design time.
 
     A solve of ``k`` iterations costs about ``overhead + k · per_iteration`` (the update of
     the bounds and the call, then iterations whose cost is dominated by the slack check of
@@ -449,6 +450,15 @@ class StepLimits:
             cap = min(cap, int((left - c.full_overhead_s) // c.full_iteration_s))
         if self.iteration_limit is not None:
             cap = min(cap, self.iteration_limit - box_iterations)
+        return max(cap, 0)
+
+    def retry_cap(self, box_iterations: int, full_iterations: int) -> int:
+        """Iterations a second (cold) full solve may use after a first one used
+        ``full_iterations``: the rest of ``full_cap``, less a second full overhead."""
+        cap = self.full_cap(box_iterations) - full_iterations
+        if self.budget_s is not None and self.cost is not None:
+            c = self.cost
+            cap -= int(np.ceil(c.full_overhead_s / c.full_iteration_s))
         return max(cap, 0)
 
     def total_cap(self) -> int:
@@ -650,7 +660,7 @@ class BoxQpSolver:
         used = int(info["iterations"])
         if flag < 0 and flag not in (_DAQP_EXIT_INFEASIBLE, _DAQP_EXIT_ITERLIMIT):
             # A stale working set can be singular or cycle: one cold retry, within the cap.
-            left = full_cap - used if bounded else ITERATION_LIMIT
+            left = limits.retry_cap(iterations, used) if bounded else ITERATION_LIMIT
             if left >= 1:
                 self._set_cap(1, left)
                 self._full.update(sense=self._cold_full)
@@ -662,7 +672,7 @@ class BoxQpSolver:
         if flag == _DAQP_EXIT_INFEASIBLE:
             # A working set that certified infeasibility is no warm start for anything.
             self._cold_next[1] = True
-            left = full_cap - used if bounded else ITERATION_LIMIT
+            left = limits.retry_cap(iterations, used) if bounded else ITERATION_LIMIT
             if left >= 1:
                 self._full.update(sense=self._cold_full)
                 # Knife edge: a plan with zero slack (e.g. braking at u_max that stops exactly
