@@ -133,7 +133,10 @@ class AxisModel:
     def discretised(self, Ts: float) -> AxisModel:
         """The same axis and constraints sampled at another period (MPCMB's coarse grid)."""
         return AxisModel.double_integrator(
-            axis=self.axis, Ts=Ts, p_max=float(self.x_max[0]), v_max=float(self.x_max[1]),
+            axis=self.axis,
+            Ts=Ts,
+            p_max=float(self.x_max[0]),
+            v_max=float(self.x_max[1]),
             u_max=self.u_max,
         )
 
