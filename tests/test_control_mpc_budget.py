@@ -276,3 +276,17 @@ def test_bad_budget_options_are_user_errors(change: dict, field: str) -> None:
     for build in (build_mpc, build_mpcmb):
         with pytest.raises(UserInputError, match=field):
             build(axis_model(Axis.Z), replace(ControllerOptions(), **change))
+
+
+def test_budget_benchmark_runs_and_reports_its_cases() -> None:
+    """``python -m groundstation.bench.mpc_budget`` on its cheapest configuration."""
+    from groundstation.bench.mpc_budget import CASES, hard_case, time_case
+
+    for case in CASES:
+        x0, w = hard_case(case, Axis.Z, 802)
+        assert abs(x0[0]) < axis_model(Axis.Z).x_max[0] < w[0, 0]
+        r = time_case(ControllerKind.MPCMB, Axis.Z, case, 0.01, runs=2, steps=3)
+        assert sum(r.statuses.values()) == 6
+        assert 0 < r.step_median_ms <= r.step_max_ms and r.cold_median_ms <= r.cold_max_ms
+    with pytest.raises(ValueError, match="unknown case"):
+        hard_case("nowhere", Axis.Z, 10)
