@@ -151,6 +151,7 @@ def _fly(
         # which offline design flew (AxisDesign.key per axis for LQR/IC/eIC)
         **design_metadata(m.controller.kind, controlled_axes(m.command_mode), opts),
     }
+    horizon = window_rows(m.controller.kind, opts)
     console = Console(stderr=True)
     out = Console()
     interrupt = Interrupt()
@@ -165,7 +166,6 @@ def _fly(
     except BaseException:
         restore_handlers(previous)
         raise
-    horizon = window_rows(m.controller.kind, opts)
 
     def make_runner(buffers: dict) -> Any:
         return make_axis_set(m.controller.kind, tuple(buffers), opts, buffers, parallel=parallel)
