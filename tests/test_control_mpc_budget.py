@@ -176,7 +176,9 @@ def test_a_budget_hit_does_not_poison_the_next_steps(
     stages = set()
     for x0, w in cases:
         out, ref = ctrl.step(x0, w), fresh.step(x0, w)
-        assert out.status is ControlStatus.OK and ref.status is ControlStatus.OK
+        # (a cold lemniscate start needs 47 input-box iterations; the calibrated cap is ~75)
+        assert out.status is ControlStatus.OK, (out.extra, ctrl.limits)
+        assert ref.status is ControlStatus.OK
         assert out.u == pytest.approx(ref.u, abs=1e-9)
         stages.add(out.extra["qp_stage"])
     assert stages == {float(s) for s in QpStage}
@@ -238,7 +240,8 @@ def test_lemniscate_closed_loop_never_hits_the_budget(kind: ControllerKind) -> N
     result = simulate(SimConfig(controller=kind, model="planar", trajectory=traj))
     statuses = list(ControlStatus)
     assert result.status.shape == (400, 2)
-    assert np.count_nonzero(result.status == statuses.index(ControlStatus.SOLVER_FAILURE)) == 0
+    failed = np.argwhere(result.status == statuses.index(ControlStatus.SOLVER_FAILURE))
+    assert failed.size == 0, f"SOLVER_FAILURE at (step, axis) {failed[:5].tolist()}"
     assert np.all(result.status == statuses.index(ControlStatus.OK))
 
 

@@ -544,11 +544,12 @@ class BoxQpSolver:
 
         Pessimistic on purpose (the caps bound a worst case): each model is solved cold with
         1 and with ``CALIBRATION_ITERATIONS`` iterations allowed (fewer if it converges
-        first), the best of ``repeats``; the extra time per extra iteration is the cost of
-        one iteration (from cold the working set grows, and so does the cost of an iteration:
-        this is the dear end of what a step sees). The overhead is the 1-iteration time, for
-        the input-box model the larger of a cold start and of ``solve``'s start from the
-        bounds ``m*`` violates (which factorises that set first).
+        first), the best of ``repeats`` (twice as many for the cheap input-box model); the
+        extra time per extra iteration is the cost of one iteration (from cold the working
+        set grows, and so does the cost of an iteration: the dear end of what a step sees).
+        The overhead is the 1-iteration time, for the input-box model the larger of a cold
+        start and of ``solve``'s start from the bounds ``m*`` violates (which factorises that
+        set first).
         """
         measured = []
         for which, (lo, hi) in ((0, box), (1, full)):
@@ -563,7 +564,9 @@ class BoxQpSolver:
                 guess[lo > 0.0] = _DAQP_ACTIVE | _DAQP_LOWER
                 starts.append(guess)
 
-            args = (which, lo, hi, repeats)
+            # The input-box model is cheap to time and its cap is the one ordinary cold
+            # starts come close to: more repeats, so that one busy moment does not shrink it.
+            args = (which, lo, hi, repeats if which else 2 * repeats)
             overhead = max(self._timed_solve(*args, 1, start)[0] for start in starts)
             t1, _ = self._timed_solve(*args, 1, cold)
             tk, k = self._timed_solve(*args, CALIBRATION_ITERATIONS, cold)
