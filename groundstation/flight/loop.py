@@ -174,11 +174,9 @@ class Interrupt:
         self._event.set()
 
     def is_set(self) -> bool:
+        # No wait() here: a signal handler runs on the main thread, and an Event.wait of
+        # the main thread interrupted inside its lock would deadlock the handler's set().
         return self._event.is_set()
-
-    def wait(self, timeout: float) -> bool:
-        """Wait up to ``timeout`` [s, wall] for the flag; True if it is set."""
-        return self._event.wait(timeout)
 
 
 def controlled_axes(mode: CommandMode) -> tuple[Axis, ...]:
