@@ -88,26 +88,20 @@ def test_shipped_mission_flies(path, tmp_path):
 
 
 def test_tracking_error_is_small_on_the_lab_lemniscate(tmp_path):
-    """eIC in thrust mode keeps the track-phase RMS position error below 5 cm."""
+    """eIC in thrust mode: once the initial 0.75 m convergence is over (t >= 3 s into the
+    track), the RMS position error stays below 5 cm."""
     path = ROOT / "missions" / "lab_lemniscate_eic.toml"
-    metrics = tmp_path / "m.json"
-    result = CliRunner().invoke(
-        app,
-        [
-            "fly",
-            str(path),
-            "--uri",
-            LOCKSTEP,
-            "--log",
-            str(tmp_path / "l.mcap"),
-            "--metrics",
-            str(metrics),
-        ],
-    )
+    log = tmp_path / "l.mcap"
+    result = CliRunner().invoke(app, ["fly", str(path), "--uri", LOCKSTEP, "--log", str(log)])
     assert result.exit_code == 0, result.output
-    doc = json.loads(metrics.read_text())
-    rms = (doc["ISE"] / doc["duration_s"]) ** 0.5  # ISE = Σ w e², summed over x, y, z
+    track = [s for s in read_flight_log(log).steps if s.phase == "track"]
+    t0 = track[0].t
+    err = np.array([s.position - s.reference_position for s in track if s.t - t0 >= 3.0])
+    assert len(err) > 2500
+    rms = float(np.sqrt((err**2).sum(axis=1).mean()))
     assert rms < 0.05
+    # ... and the convergence itself is flown inside the track phase: it starts 0.75 m off.
+    assert np.linalg.norm(track[0].position - track[0].reference_position) > 0.5
 
 
 def test_parallel_axis_pool_flies_the_same_mission(tmp_path):

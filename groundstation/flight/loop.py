@@ -81,7 +81,7 @@ class AxisRunner(Protocol):
     axes: tuple[Axis, ...]
 
     def step(self, states: np.ndarray, k: int) -> tuple[ControlOutput, ...]:
-        """states: (n_axes, 2) [m, m/s]; k: index of the current reference sample."""
+        """states: (n_axes, 2) [m, m/s]; k: buffer row of the current sample (plan.row)."""
         ...
 
 
@@ -454,7 +454,7 @@ class FlightLoop:
             else:
                 states = _axis_states(pose, self.controlled)
                 try:
-                    outputs = runner.step(states, k)
+                    outputs = runner.step(states, plan.row(k))
                     bad = [
                         a.value
                         for a, o in zip(self.controlled, outputs, strict=True)
@@ -471,7 +471,7 @@ class FlightLoop:
                     plan, runner = self._landing(pose)
                     k = 0
                     phase = Phase.LAND
-                    outputs = runner.step(states, k)
+                    outputs = runner.step(states, plan.row(k))
                     ref_p = plan.positions[0]
                     ref_v = plan.velocities[0]
                 command = self._command(
@@ -481,7 +481,7 @@ class FlightLoop:
                     AxisStep(
                         axis=a,
                         state=states[i],
-                        reference=np.array(plan.buffers[AXES.index(a)][k]),
+                        reference=np.array(plan.buffers[AXES.index(a)][plan.row(k)]),
                         output=outputs[i],
                     )
                     for i, a in enumerate(self.controlled)

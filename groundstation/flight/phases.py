@@ -1,10 +1,13 @@
 """The flight's phases as one sampled reference: take off → go to start → track → land.
 
 A :class:`ReferencePlan` is the whole reference, sampled at ``Ts``, with a
-phase label per sample and, per axis, a contiguous ``(K + N, 2)`` buffer of
-reference states ``[p, v]`` in axis coordinates (z: height - 1.25 m), padded
-with the final state so that the preview window ``buffer[k : k + N]`` is a
-zero-copy view for every ``k < K``.
+phase label per sample and, per axis, a contiguous buffer of reference states
+``[p, v]`` in axis coordinates (z: height - 1.25 m), padded with the final
+state so that the preview window ``buffer[row(k) : row(k) + N]`` is a
+zero-copy view for every ``k < K``. The samples before the track phase do not
+preview the track: N copies of the last pre-track sample sit between them
+(``row(k) = k`` before the track, ``k + N`` from it on), so the hold at the
+start point is a hold and the track begins from rest, as a simulation does.
 
 Segments between fixed points follow the minimum-jerk profile
 ``s(τ) = 10τ³ - 15τ⁴ + 6τ⁵`` (τ = t/T; zero velocity and acceleration at both
@@ -52,8 +55,14 @@ class ReferencePlan:
     velocities: NDArray[np.float64]  # (K, 3) [m/s, world]
     phases: tuple[Phase, ...]  # (K,) the phase of each sample
     buffers: tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]
-    # x, y, z: each (K + N, 2) [m, m/s] in axis coordinates, rows past K repeat the last state
+    # x, y, z: each (K + N, 2) [m, m/s] in axis coordinates (K + 2N with a preview stop),
+    # the last N rows repeat the last state
     horizon: int  # N
+    preview_stop: int = -1  # first sample the earlier samples' windows must not see (-1: none)
+
+    def row(self, k: int) -> int:
+        """The buffer row of sample k (``k``, or ``k + N`` from ``preview_stop`` on)."""
+        return k + self.horizon if 0 <= self.preview_stop <= k else k
 
     @property
     def length(self) -> int:
@@ -62,7 +71,8 @@ class ReferencePlan:
 
     def window(self, axis: int, k: int) -> NDArray[np.float64]:
         """(N, 2) the preview window of axis 0/1/2 at sample k: a view, row 0 = x̄_k."""
-        return self.buffers[axis][k : k + self.horizon]
+        r = self.row(k)
+        return self.buffers[axis][r : r + self.horizon]
 
     def phase_start(self, phase: Phase) -> int:
         """The first sample of ``phase`` (−1 if the plan has none)."""
@@ -97,8 +107,13 @@ def build_plan(
     segments: list[tuple[Phase, NDArray[np.float64], NDArray[np.float64]]],
     horizon: int,
     Ts: float = TS,
+    preview_stop: Phase | None = None,
 ) -> ReferencePlan:
-    """Concatenate (phase, positions (K_i, 3), velocities (K_i, 3)) segments into a plan."""
+    """Concatenate (phase, positions (K_i, 3), velocities (K_i, 3)) segments into a plan.
+
+    With ``preview_stop``, the windows of samples before that phase's first sample
+    hold the sample before it instead of seeing into the phase (module docstring).
+    """
     segs = [s for s in segments if s[1].shape[0] > 0]
     if not segs:
         raise ValueError("a reference plan needs at least one sample")
@@ -107,14 +122,22 @@ def build_plan(
     phases: list[Phase] = []
     for ph, p, _ in segs:
         phases.extend([ph] * p.shape[0])
+    stop = phases.index(preview_stop) if preview_stop in phases else -1
+    if stop == 0:
+        stop = -1  # nothing before it
     offset = np.array([0.0, 0.0, Z_ORIGIN_HEIGHT])
+    # Buffer rows: samples [0, stop), N copies of sample stop - 1, samples [stop, K), N pads.
+    gap = horizon if stop > 0 else 0
+    rows = np.arange(pos.shape[0]) + np.where(np.arange(pos.shape[0]) >= max(stop, 0), gap, 0)
     buffers = []
     for i in range(3):
-        b = np.empty((pos.shape[0] + horizon, 2))
-        b[: pos.shape[0], 0] = pos[:, i] - offset[i]
-        b[: pos.shape[0], 1] = vel[:, i]
-        b[pos.shape[0] :, 0] = pos[-1, i] - offset[i]
-        b[pos.shape[0] :, 1] = 0.0
+        b = np.empty((pos.shape[0] + gap + horizon, 2))
+        b[rows, 0] = pos[:, i] - offset[i]
+        b[rows, 1] = vel[:, i]
+        if gap:
+            b[stop : stop + gap] = b[stop - 1]
+        b[rows[-1] + 1 :, 0] = pos[-1, i] - offset[i]
+        b[rows[-1] + 1 :, 1] = 0.0
         buffers.append(b)
     return ReferencePlan(
         Ts=Ts,
@@ -123,6 +146,7 @@ def build_plan(
         phases=tuple(phases),
         buffers=(buffers[0], buffers[1], buffers[2]),
         horizon=horizon,
+        preview_stop=stop,
     )
 
 
@@ -179,4 +203,4 @@ def mission_plan(
     p, v = traj.sample(traj.times(Ts))
     segs.append((Phase.TRACK, p, v))
     segs.extend(landing_segments(mission, p[-1], Ts))
-    return build_plan(segs, horizon, Ts)
+    return build_plan(segs, horizon, Ts, preview_stop=Phase.TRACK)
