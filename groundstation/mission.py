@@ -362,6 +362,7 @@ def _controller(data: dict[str, Any]) -> ControllerSpec:
                 "mpcmb_weighting",
                 "mpcmb_tied",
                 "reference_solver",
+                "qp_budget_s",
             ]
         ),
         o,
@@ -387,6 +388,9 @@ def _controller(data: dict[str, Any]) -> ControllerSpec:
         mpcmb_weighting=_enum(o, "mpcmb_weighting", ow, MpcmbWeighting, d.mpcmb_weighting.value),
         mpcmb_tied=_bool(o, "mpcmb_tied", ow, d.mpcmb_tied),
         reference_solver=_bool(o, "reference_solver", ow, d.reference_solver),
+        # MPC/MPCMB: per-axis QP time budget of a step; a step that would exceed it applies
+        # a safe fallback input and reports status solver_failure.
+        qp_budget_s=_float(o, "qp_budget_s", ow, d.qp_budget_s, lo=0.0, hi=1.0, lo_open=True),
     )
     return ControllerSpec(kind=kind, options=options)
 

@@ -122,6 +122,11 @@ def _mutate(old: str, new: str) -> str:
             "'zdistance'",
         ),
         ("format_version = 1\nname = [", "not valid TOML", "TOML"),
+        (
+            _mutate('kind = "eic"', 'kind = "mpc"\n[controller.options]\nqp_budget_s = 0'),
+            "controller.options.qp_budget_s",
+            "> 0",
+        ),
     ],
 )
 def test_malformed_mission_names_the_field(text, field, hint):
