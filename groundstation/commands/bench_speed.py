@@ -2,14 +2,13 @@
 
 from __future__ import annotations
 
-import json
 import logging
 from pathlib import Path
-from typing import Annotated, Any
+from typing import Annotated
 
 import typer
 
-from groundstation.commands.common import handle_errors
+from groundstation.commands.common import handle_errors, write_json
 from groundstation.control.controller import ControllerKind
 from groundstation.errors import UserInputError
 
@@ -78,7 +77,7 @@ def bench_speed_command(
     )
     doc = to_json(results)
     if json_path is not None:
-        _write_json(json_path, doc)
+        write_json(json_path, doc, what="JSON file")
     table = Table(title=f"bench speed · planar lemniscate ω = 0.6 · {steps} steps")
     for col in ("kind", "axis", "median", "p99", "max", "ref median", "ratio", "|Δu|"):
         table.add_column(col, justify="left" if col in ("kind", "axis") else "right")
@@ -155,13 +154,3 @@ def bench_speed_command(
         out.print(line)
     if json_path is not None:
         out.print(f"wrote {json_path}")
-
-
-def _write_json(path: Path, doc: dict[str, Any]) -> None:
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_text(json.dumps(doc, indent=2) + "\n")
-    except OSError as exc:
-        raise UserInputError(
-            f"cannot write {path}: {exc.strerror}; choose a writable path"
-        ) from exc

@@ -218,9 +218,9 @@ def _fly(
         out.print(line, highlight=False, soft_wrap=True)
     out.print(f"log: {log_path}", highlight=False, soft_wrap=True)
     if metrics_path is not None:
-        from groundstation.commands.sim import write_metrics_json
+        from groundstation.commands.common import write_json
 
-        write_metrics_json(metrics_path, doc)
+        write_json(metrics_path, doc, what="metrics file")
     if result.failsafe is not None:
         fs = result.failsafe
         raise FlightError(

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 import logging
 import math
 from enum import Enum
@@ -11,7 +10,7 @@ from typing import Annotated, Any
 
 import typer
 
-from groundstation.commands.common import handle_errors
+from groundstation.commands.common import handle_errors, metrics_table, write_json
 from groundstation.control.controller import ControllerKind, MpcmbWeighting, PreviewWindow
 from groundstation.control.model import WeightPreset
 from groundstation.errors import UserInputError
@@ -29,17 +28,6 @@ class TrajectoryChoice(str, Enum):
     LEMNISCATE = "lemniscate"
     ELLIPSE = "ellipse"
     HOVER = "hover"
-
-
-def write_metrics_json(path: Path, doc: dict[str, Any]) -> None:
-    """Write the metrics JSON, turning an unwritable path into a user error."""
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_text(json.dumps(doc, indent=2) + "\n")
-    except OSError as exc:
-        raise UserInputError(
-            f"cannot write metrics file {path}: {exc.strerror}; choose a writable path"
-        ) from exc
 
 
 def _open_log(path: Path, metadata: dict[str, str]) -> Any:
@@ -162,37 +150,15 @@ def sim_command(
             log_writer.close()
     doc = result.metrics.to_json()
     if metrics is not None:
-        write_metrics_json(metrics, doc)
+        write_json(metrics, doc, what="metrics file")
     _print_summary(result)
 
 
 def _print_summary(result: Any) -> None:
     from rich.console import Console
-    from rich.table import Table
 
     m = result.metrics
-    table = Table(title=f"{m.controller} · {m.model} · {m.trajectory} ω={m.omega}")
-    table.add_column("axis")
-    for col in ("J", "ISE [m²s]", "E", "infeasible", "violations"):
-        table.add_column(col, justify="right")
-    for axis, a in m.per_axis.items():
-        table.add_row(
-            axis,
-            f"{a.J:.3f}",
-            f"{a.ISE:.4f}",
-            f"{a.E:.2f}",
-            str(a.infeasible_steps),
-            str(a.constraint_violations),
-        )
-    table.add_row(
-        "total",
-        f"{m.J:.3f}",
-        f"{m.ISE:.4f}",
-        f"{m.E:.2f}",
-        str(m.infeasible_steps),
-        str(m.constraint_violations),
-        style="bold",
-    )
+    table = metrics_table(m, title=f"{m.controller} · {m.model} · {m.trajectory} ω={m.omega}")
     c = m.compute
     console = Console()
     console.print(table)

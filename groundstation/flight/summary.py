@@ -49,7 +49,7 @@ def flight_metrics(mission: Mission, result: FlightResult, *, uri: str) -> RunMe
 
 def summary_table(mission: Mission, result: FlightResult, metrics: RunMetrics) -> Any:
     """A rich Table of the flight: per-axis ISE/E/J, N_s, compute, jitter, outcome."""
-    from rich.table import Table
+    from groundstation.commands.common import metrics_table
 
     outcome = (
         "completed"
@@ -58,31 +58,10 @@ def summary_table(mission: Mission, result: FlightResult, metrics: RunMetrics) -
         if result.failsafe
         else "ended"
     )
-    table = Table(
-        title=f"{mission.name} · {metrics.controller} · {mission.command_mode.value} · {outcome}"
+    return metrics_table(
+        metrics,
+        title=f"{mission.name} · {metrics.controller} · {mission.command_mode.value} · {outcome}",
     )
-    table.add_column("axis")
-    for col in ("ISE (m²s)", "E (m²/s³)", "J", "not OK", "violations"):
-        table.add_column(col, justify="right")
-    for axis, a in metrics.per_axis.items():
-        table.add_row(
-            axis,
-            f"{a.ISE:.4f}",
-            f"{a.E:.2f}",
-            f"{a.J:.3f}",
-            str(a.infeasible_steps),
-            str(a.constraint_violations),
-        )
-    table.add_row(
-        "total",
-        f"{metrics.ISE:.4f}",
-        f"{metrics.E:.2f}",
-        f"{metrics.J:.3f}",
-        str(metrics.infeasible_steps),
-        str(metrics.constraint_violations),
-        style="bold",
-    )
-    return table
 
 
 def summary_lines(result: FlightResult, metrics: RunMetrics) -> list[str]:
