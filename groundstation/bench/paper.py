@@ -28,6 +28,13 @@ from typing import Any
 
 import numpy as np
 
+from groundstation.bench.figures import (
+    PLANE_LABELS,
+    draw_compute,
+    draw_path,
+    draw_period,
+    plane_of,
+)
 from groundstation.control.controller import (
     ControllerKind,
     ControllerOptions,
@@ -649,19 +656,13 @@ def plot_paths(bench: PaperBench, scenario: Scenario, path: Path) -> Path | None
     kinds = [k.value for k in CONTROLLERS if k.value in runs]
     fig, axes = plt.subplots(2, 2, figsize=(10, 7))
     flat = list(np.ravel(axes))
-    h, v = (1, 2) if scenario.model == "planar" else (0, 1)
-    labels = ("y [m]", "height [m]") if scenario.model == "planar" else ("x [m]", "y [m]")
+    plane = plane_of(scenario.model)
+    labels = PLANE_LABELS[plane]
     for ax, kind in zip(flat, kinds, strict=False):
         r = runs[kind]
-        ax.plot(
-            r.reference_position[:, h], r.reference_position[:, v], "k--", lw=1.0, label="reference"
-        )
-        ax.plot(r.position[:, h], r.position[:, v], lw=1.3, label=kind.upper())
-        ax.plot(r.position[0, h], r.position[0, v], "ko", ms=4)
+        draw_path(ax, r, plane=plane, label=kind.upper())
         m = r.metrics
         ax.set_title(f"{kind.upper()}: ISE {m.ISE:.3f}, E {m.E:.1f}")
-        ax.set_aspect("equal", adjustable="datalim")
-        ax.grid(True, alpha=0.3)
         ax.legend(loc="upper right", fontsize=8)
     for ax in flat[len(kinds) :]:
         ax.set_visible(False)
@@ -692,8 +693,8 @@ def plot_compute(bench: PaperBench, scenario: Scenario, path: Path) -> Path | No
     fig, ax = plt.subplots(figsize=(10, 4.5))
     for kind in [k.value for k in CONTROLLERS if k.value in runs]:
         r = runs[kind]
-        ax.semilogy(r.t, np.maximum(r.compute_s, 1e-7) * 1e3, lw=0.6, label=kind.upper())
-    ax.axhline(10.0, color="r", ls=":", lw=1.0, label="period 10 ms")
+        draw_compute(ax, r.t, r.compute_s, label=kind.upper(), lw=0.6)
+    draw_period(ax, 0.01)
     ax.set_xlabel("t [s]")
     ax.set_ylabel("cascade step compute time [ms]")
     ax.set_title(f"Compute time per step, {scenario.model} ω = {scenario.omega}")

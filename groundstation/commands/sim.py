@@ -71,6 +71,10 @@ def sim_command(
     ] = MpcmbWeighting.SCALED,
     log: Annotated[Path | None, typer.Option(help="Write an MCAP flight log here.")] = None,
     metrics: Annotated[Path | None, typer.Option(help="Write the metrics JSON here.")] = None,
+    plot: Annotated[
+        Path | None,
+        typer.Option(help="Write a PNG: path, per-axis tracking, c and compute time."),
+    ] = None,
     quiet: Annotated[bool, typer.Option("--quiet", help="No progress bar.")] = False,
 ) -> None:
     """Simulate the paper's closed loop: reference → controller → cascade → plant."""
@@ -87,6 +91,8 @@ def sim_command(
         raise UserInputError(f"--omega must be between 0 and 10 rad/s, got {omega}")
     if metrics is not None and metrics.is_dir():
         raise UserInputError(f"--metrics {metrics} is a directory; give a file name like m.json")
+    if plot is not None:
+        _check_plot_path(plot)
     traj = named_trajectory(
         trajectory.value,
         omega=omega,
@@ -151,7 +157,25 @@ def sim_command(
     doc = result.metrics.to_json()
     if metrics is not None:
         write_json(metrics, doc, what="metrics file")
+    if plot is not None:
+        from groundstation.bench.figures import plot_sim_run
+
+        plot_sim_run(result, plot)
     _print_summary(result)
+    if plot is not None:
+        console.print(f"figure: {plot}")
+
+
+def _check_plot_path(plot: Path) -> None:
+    """Refuse a --plot target we could not write, before the run spends its time."""
+    if plot.is_dir():
+        raise UserInputError(f"--plot {plot} is a directory; give a file name like run.png")
+    if not plot.parent.is_dir():
+        raise UserInputError(
+            f"--plot {plot}: directory {plot.parent} does not exist; create it or pick another path"
+        )
+    if plot.suffix.lower() != ".png":
+        raise UserInputError(f"--plot {plot} must end in .png (the figure is a PNG)")
 
 
 def _print_summary(result: Any) -> None:
