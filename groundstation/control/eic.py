@@ -28,7 +28,7 @@ from groundstation.control.controller import (
     EicBranch,
 )
 from groundstation.control.design import AxisDesign
-from groundstation.control.ic import SET_TOL
+from groundstation.control.ic import SET_TOL, interpolated_input
 from groundstation.control.interpolation import interpolation_solver
 from groundstation.control.lqr_tracker import check_window, flat_preview_gain, window_rows_for
 
@@ -49,6 +49,9 @@ class EicController:
         self._kh0, self._kh1 = (float(v) for v in high.K)
         self._km0, self._km1 = (float(v) for v in med.K)
         self._kl0, self._kl1 = (float(v) for v in low.K)
+        self._kh = (self._kh0, self._kh1)
+        self._km = (self._km0, self._km1)
+        self._kl = (self._kl0, self._kl1)
         self._gain_h = flat_preview_gain(high.preview, opts.preview_window)
         self._sp_m = np.array(med.setpoint)
         self._sp_l = np.array(low.setpoint)
@@ -86,16 +89,7 @@ class EicController:
             if res.feasible:
                 p_h = float(self._gain_h @ window.ravel())
                 c = res.c
-                r0, r1 = float(res.r[0]), float(res.r[1])
-                u = (
-                    -self._km0 * r0
-                    - self._km1 * r1
-                    + c * sp_m
-                    - self._kh0 * (x0 - r0)
-                    - self._kh1 * (x1 - r1)
-                    + (1.0 - c) * p_h
-                )
-                u = min(max(u, -u_max), u_max)
+                u = interpolated_input(c, res.r, x0, x1, self._km, sp_m, self._kh, p_h, u_max)
                 return ControlOutput(
                     u, ControlStatus.OK, c, EicBranch.MEDIUM_HIGH, time.perf_counter() - t0
                 )
@@ -109,14 +103,5 @@ class EicController:
                 u, ControlStatus.FALLBACK, 1.0, EicBranch.OUTSIDE, time.perf_counter() - t0
             )
         c = res.c
-        r0, r1 = float(res.r[0]), float(res.r[1])
-        u = (
-            -self._kl0 * r0
-            - self._kl1 * r1
-            + c * sp_l
-            - self._km0 * (x0 - r0)
-            - self._km1 * (x1 - r1)
-            + (1.0 - c) * sp_m
-        )
-        u = min(max(u, -u_max), u_max)
+        u = interpolated_input(c, res.r, x0, x1, self._kl, sp_l, self._km, sp_m, u_max)
         return ControlOutput(u, ControlStatus.OK, c, EicBranch.LOW_MEDIUM, time.perf_counter() - t0)

@@ -34,6 +34,32 @@ SET_TOL = 1e-9
 """Slack [m, m/s] allowed when testing ``e ∈ Ω`` (the sets' rows are unit vectors)."""
 
 
+def interpolated_input(
+    c: float,
+    r: NDArray[np.float64],
+    x0: float,
+    x1: float,
+    k_outer: tuple[float, float],
+    p_outer: float,
+    k_inner: tuple[float, float],
+    p_inner: float,
+    u_max: float,
+) -> float:
+    """``sat([-K_o r + c p_o] + [-K_i (x - r) + (1 - c) p_i])``: each law applied to its part
+    of the decomposition ``x = r + (x - r)``, its reference term weighted by its share
+    (``p`` is the law's preview or setpoint term: ``L R_k`` or ``L_sp x̄_k``)."""
+    r0, r1 = float(r[0]), float(r[1])
+    u = (
+        -k_outer[0] * r0
+        - k_outer[1] * r1
+        + c * p_outer
+        - k_inner[0] * (x0 - r0)
+        - k_inner[1] * (x1 - r1)
+        + (1.0 - c) * p_inner
+    )
+    return min(max(u, -u_max), u_max)
+
+
 class IcController:
     """IC between the high-gain and the low-gain preview trackers (AxisController)."""
 
@@ -47,6 +73,7 @@ class IcController:
         self._window_shape = (self.horizon, 2)
         self._kh0, self._kh1 = (float(v) for v in high.K)
         self._kl0, self._kl1 = (float(v) for v in low.K)
+        self._kh, self._kl = (self._kh0, self._kh1), (self._kl0, self._kl1)
         self._gain_h = flat_preview_gain(high.preview, opts.preview_window)
         self._gain_l = flat_preview_gain(low.preview, opts.preview_window)
         self._Fh = np.asfortranarray(high.omega.F)  # column-major: faster matrix-vector
@@ -81,14 +108,5 @@ class IcController:
                 u, ControlStatus.FALLBACK, 1.0, EicBranch.OUTSIDE, time.perf_counter() - t0
             )
         c = res.c
-        r0, r1 = float(res.r[0]), float(res.r[1])
-        u = (
-            -self._kl0 * r0
-            - self._kl1 * r1
-            + c * p_l
-            - self._kh0 * (x0 - r0)
-            - self._kh1 * (x1 - r1)
-            + (1.0 - c) * p_h
-        )
-        u = min(max(u, -u_max), u_max)
+        u = interpolated_input(c, res.r, x0, x1, self._kl, p_l, self._kh, p_h, u_max)
         return ControlOutput(u, ControlStatus.OK, c, EicBranch.LOW_HIGH, time.perf_counter() - t0)
