@@ -8,79 +8,20 @@ SIGTERM) lands and exits 1; a bad mission or option exits 2.
 
 from __future__ import annotations
 
-import json
 import logging
-import signal
 import sys
-import threading
-from datetime import UTC, datetime
 from pathlib import Path
 from typing import Annotated, Any
 
 import typer
 
 from groundstation.commands.common import handle_errors
-from groundstation.core.errors import FlightError, UserInputError
+from groundstation.core.errors import UserInputError
 
 logger = logging.getLogger(__name__)
 
-SWITCH_INTERVAL_S = 0.0005
-"""[s] the interpreter's thread switch interval while flying."""
-
-
 LOG_DIR_ENV = "GROUNDSTATION_LOG_DIR"
 """Environment variable naming the log folder (``--log-dir`` wins; default ``logs/``)."""
-
-
-def default_log_path(mission_name: str, directory: Path = Path("logs")) -> Path:
-    """``<directory>/<UTC timestamp>_<mission>.mcap``, unique."""
-    stamp = datetime.now(UTC).strftime("%Y%m%dT%H%M%SZ")
-    path = directory / f"{stamp}_{mission_name}.mcap"
-    n = 1
-    while path.exists():
-        path = directory / f"{stamp}_{mission_name}-{n}.mcap"
-        n += 1
-    return path
-
-
-INTERRUPT_SIGNALS: dict[str, str] = {"SIGINT": "Ctrl-C", "SIGTERM": "SIGTERM"}
-"""Signals that end a flight like Ctrl-C, and how messages name them."""
-
-
-def install_interrupt_handlers(interrupt: Any) -> dict[int, Any]:
-    """Route SIGINT and SIGTERM to ``interrupt.set(name)``; returns the previous handlers.
-
-    Only the main thread can install signal handlers; elsewhere (a test runner's
-    worker thread) nothing is installed and ``{}`` is returned.
-    """
-    if threading.current_thread() is not threading.main_thread():
-        return {}
-    previous: dict[int, Any] = {}
-    for name, source in INTERRUPT_SIGNALS.items():
-        signum = getattr(signal, name, None)
-        if signum is None:
-            continue
-
-        def handler(signo: int, frame: Any, source: str = source) -> None:
-            interrupt.set(source)
-
-        previous[signum] = signal.signal(signum, handler)
-    return previous
-
-
-def restore_handlers(previous: dict[int, Any]) -> None:
-    """Put back the handlers ``install_interrupt_handlers`` replaced."""
-    for signum, handler in previous.items():
-        signal.signal(signum, handler if handler is not None else signal.SIG_DFL)
-
-
-def _lockstep(uri: str) -> bool:
-    """A lock-step simulated Crazyflie (``mock://…?lockstep=1``): no real-time loop."""
-    if not uri.startswith("mock://"):
-        return False
-    from groundstation.drivers.mock.faults import parse_mock_uri
-
-    return bool(parse_mock_uri(uri).faults.lockstep)
 
 
 def fly_command(
@@ -196,47 +137,12 @@ def _fly(
 ) -> None:
     from rich.console import Console
 
-    from groundstation.axis_pool import make_axis_set
     from groundstation.commands.status import LiveStatus
-    from groundstation.commands.summary import (
-        flight_identity,
-        flight_metrics,
-        summary_lines,
-        summary_table,
-    )
-    from groundstation.control.factory import window_rows
-    from groundstation.control.interruptible import interruptible
-    from groundstation.core.thrust_map import ThrustCommandMap
-    from groundstation.drivers.cflib_driver import CflibDriver
-    from groundstation.drivers.uri import parse_uri
-    from groundstation.flight.design_hash import design_metadata
-    from groundstation.flight.loop import (
-        Interrupt,
-        NotConnectedError,
-        controlled_axes,
-        run_mission,
-    )
-    from groundstation.flight.separation import check_separation
-    from groundstation.flight.sidecar import Sidecar
-    from groundstation.flightlog import FlightLogWriter
-    from groundstation.live.stream import Tee
-    from groundstation.mission import load_mission
+    from groundstation.commands.summary import summary_lines, summary_table
+    from groundstation.flight.mission_run import fly_mission, prepare_flight
 
-    if len(uris) > 1:
-        raise UserInputError(
-            f"--uri given {len(uris)} times ({', '.join(uris)}); a mission flies one vehicle "
-            "until missions name several: give --uri once"
-        )
-    m = load_mission(mission_path)
-    check_separation(m)
-    if m.vehicles:
-        raise UserInputError(
-            f"mission {m.name!r} names {len(m.vehicles)} vehicles ([[vehicles]]); `fly` "
-            "flies a single-vehicle mission: give one without [[vehicles]]"
-        )
-    uri = uris[0] if uris else m.uri
-    # exit 2 naming the bad part (scheme, channel, rate, address, host, port, mock option)
-    parse_uri(uri, where="--uri" if uris else "mission field 'uri' =")
+    setup = prepare_flight(mission_path, uris, log_path=log_path, log_dir=log_dir)
+    m, uri = setup.mission, setup.uri
     if metrics_path is not None:
         if metrics_path.is_dir():
             raise UserInputError(
@@ -248,73 +154,28 @@ def _fly(
                 "create it or choose another path"
             )
     live_view = _check_view(view, bind, ports or {})
-    if log_path is None:
-        directory = log_dir if log_dir is not None else Path("logs")
-        if directory.exists() and not directory.is_dir():
-            raise UserInputError(
-                f"--log-dir {directory} is a file; give a folder for the flight logs"
-            )
-        log_path = default_log_path(m.name, directory)
-    opts = m.controller.options
-    metadata = {
-        "mission": m.name,
-        "mission_file": str(mission_path),
-        "controller": m.controller.kind.value,
-        "preset": opts.preset.value,
-        "command_mode": m.command_mode.value,
-        "uri": uri,
-        "parallel": str(parallel),
-        "geofence_min": ",".join(f"{v:g}" for v in m.geofence.lo),
-        "geofence_max": ",".join(f"{v:g}" for v in m.geofence.hi),
-        "trajectory": m.trajectory.trajectory.name,
-        "duration_s": f"{m.trajectory.duration_s:g}",
-        # which offline design flew (AxisDesign.key per axis for LQR/IC/eIC)
-        **design_metadata(
-            m.controller.kind,
-            controlled_axes(m.command_mode),
-            opts,
-            latency_s=m.controller.latency_s,
-        ),
-    }
-    horizon = window_rows(m.controller.kind, opts)
     console = Console(stderr=True)
     out = Console()
-    interrupt = Interrupt()
-    # SIGTERM (a service manager, `kill`) is handled exactly like Ctrl-C: land (a second
-    # signal stops the motors), an event in the log, the log closed, exit 1. Installed
-    # before the log is opened so that no signal can leave it unclosed.
-    previous = install_interrupt_handlers(interrupt)
-    try:
-        writer = FlightLogWriter.open(
-            log_path, metadata=metadata, mission_text=m.source_text, mission_name=mission_path.name
-        )
-    except BaseException:
-        restore_handlers(previous)
-        raise
 
-    live = None
-    if live_view is not None:
+    def start_live(writer: Any, metadata: dict[str, str]) -> Any:
+        if live_view is None:
+            return None
         from groundstation.commands.live_view import start_live_view
+        from groundstation.flight.loop import controlled_axes
         from groundstation.flightlog.reader import parse_geofence
 
-        try:
-            live = start_live_view(
-                live_view,
-                bind=bind,
-                ports=ports or {},
-                recording_id=f"flight-{writer.start_time_ns}",
-                axes=[a.value for a in controlled_axes(m.command_mode)],
-                document=_run_document(metadata, m.source_text),
-                reference_path=_track_reference(m),
-                fence=parse_geofence(metadata),
-                start_time_ns=writer.start_time_ns,
-                name=f"groundstation {m.name}",
-            )
-        except BaseException:
-            writer.close()
-            log_path.unlink(missing_ok=True)
-            restore_handlers(previous)
-            raise
+        live = start_live_view(
+            live_view,
+            bind=bind,
+            ports=ports or {},
+            recording_id=f"flight-{writer.start_time_ns}",
+            axes=[a.value for a in controlled_axes(m.command_mode)],
+            document=_run_document(metadata, m.source_text),
+            reference_path=_track_reference(m),
+            fence=parse_geofence(metadata),
+            start_time_ns=writer.start_time_ns,
+            name=f"groundstation {m.name}",
+        )
         out.print(
             f"live view ({live_view.value}): {live.stream.where}  {live.text}",
             highlight=False,
@@ -322,123 +183,45 @@ def _fly(
         )
         sys.stdout.flush()
         writer.add_metadata("live", {"view": live_view.value, "bind": bind})
+        return _LiveSession(live, bind)
 
-    def make_runner(buffers: dict) -> Any:
-        def build() -> Any:
-            return make_axis_set(
-                m.controller.kind,
-                tuple(buffers),
-                opts,
-                buffers,
-                parallel=parallel,
-                latency_s=m.controller.latency_s,
-            )
-
-        # Serial designs run beside this thread, so that Ctrl-C or SIGTERM ends them at once
-        # (the pool's workers design in their own processes).
-        return build() if parallel else interruptible(build, interrupt.is_set)
-
-    result = None
-    live_stats = None
-    never_connected = False
-    # The loop shares the GIL with cflib's packet thread (and, on mock://, the simulated
-    # Crazyflie's physics thread): a short switch interval bounds how long a woken loop
-    # waits for the interpreter (default 5 ms, half a period).
-    switch_interval = sys.getswitchinterval()
-    sys.setswitchinterval(SWITCH_INTERVAL_S)
-    try:
-        if realtime:
-            from groundstation.flight.realtime import enter_realtime
-
-            # Before the link opens: the threads started from here on inherit the policy.
-            report = enter_realtime()
-            console.print(report.describe(), highlight=False, soft_wrap=True)
-            writer.add_metadata("realtime", {"report": report.describe()})
-        driver = CflibDriver(uri, thrust_map=ThrustCommandMap(m.vehicle.thrust_map))
-        with LiveStatus(mission_name=m.name, uri=uri, console=console) as status:
-            # Log writes and the status panel leave the control thread (real time only).
-            sidecar = Sidecar(
-                writer, status=status.update, on_phase=status.phase, synchronous=_lockstep(uri)
-            )
-            # The live view is a third consumer of the same records, on its own thread.
-            flight_log = sidecar if live is None else Tee(sidecar, live.stream)
-            try:
-                result = run_mission(
-                    mission=m,
-                    driver=driver,
-                    horizon=horizon,
-                    make_runner=make_runner,
-                    log=flight_log,
-                    interrupt=interrupt,
-                    status=sidecar.status,
-                    on_phase=sidecar.phase,
-                    recover_crash=recover_crash,
-                )
-            except NotConnectedError:
-                never_connected = True
-                raise
-            finally:
-                sidecar.close()  # everything handed over is written before the log is used
-                if live is not None:
-                    live_stats = live.close()
-                    writer.add_metadata("live", _live_metadata(live_stats, bind))
-        if sidecar.error is not None:
-            raise FlightError(
-                f"the flight log or the status failed during the flight "
-                f"({type(sidecar.error).__name__}: {sidecar.error}); the flight itself went on "
-                f"to its end; what was written is in {log_path}"
-            )
-        run_metrics = flight_metrics(m, result, uri=uri)
-        # The contract's keys, as `sim` writes them, then what identifies this flight.
-        doc = {
-            **run_metrics.to_json(),
-            "run": flight_identity(m, result, uri=uri, log_path=log_path),
-        }
-        # The log also keeps the flight's details (jitter, failsafe, totals) under "extra".
-        writer.add_metadata(
-            "metrics",
-            {k: json.dumps(v) for k, v in run_metrics.to_json(include_extra=True).items()},
-        )
-    except NotConnectedError as exc:
-        # Nothing flew and nothing was measured: no log is left behind (item of the
-        # flight contract: a flight that never connected writes no log).
-        raise NotConnectedError(f"{exc}; no log written") from None
-    finally:
-        if realtime:
-            from groundstation.flight.realtime import leave_realtime
-
-            leave_realtime()
-        sys.setswitchinterval(switch_interval)
-        writer.close()
-        if never_connected:
-            log_path.unlink(missing_ok=True)
-        restore_handlers(previous)
-    out.print(summary_table(m, result, run_metrics))
-    for line in summary_lines(result, run_metrics):
+    run = fly_mission(
+        setup,
+        parallel=parallel,
+        recover_crash=recover_crash,
+        realtime=realtime,
+        status_panel=lambda: LiveStatus(mission_name=m.name, uri=uri, console=console),
+        start_live=start_live,
+        notify=lambda text: console.print(text, highlight=False, soft_wrap=True),
+    )
+    out.print(summary_table(m, run.result, run.metrics))
+    for line in summary_lines(run.result, run.metrics):
         out.print(line, highlight=False, soft_wrap=True)
-    if live_stats is not None:
-        out.print(live_stats.describe(), highlight=False, soft_wrap=True)
-    out.print(f"log: {log_path}", highlight=False, soft_wrap=True)
+    if run.live_stats is not None:
+        out.print(run.live_stats.describe(), highlight=False, soft_wrap=True)
+    out.print(f"log: {setup.log_path}", highlight=False, soft_wrap=True)
     if metrics_path is not None:
         from groundstation.commands.common import write_json
 
-        write_json(metrics_path, doc, what="metrics file")
-    if result.failsafe is not None:
-        fs = result.failsafe
-        again = (
-            f"; interrupted again ({interrupt.source}): the motors were stopped"
-            if interrupt.count >= 2
-            else ""
-        )
-        raise FlightError(
-            f"failsafe {fs.reason.value} at t = {fs.t:.2f} s: {fs.text}; "
-            f"response: {fs.response.value}{again}; log closed: {log_path}"
-        )
-    if not result.completed:
-        raise FlightError(
-            f"the flight ended in state {result.final_mode} without flying its whole track; "
-            f"log closed: {log_path}"
-        )
+        write_json(metrics_path, run.document, what="metrics file")
+    run.raise_for_outcome()
+
+
+class _LiveSession:
+    """The live view as the flight sees it: a second sink beside the log, closed at the end."""
+
+    def __init__(self, live: Any, bind: str) -> None:
+        self._live = live
+        self._bind = bind
+
+    def wrap(self, log: Any) -> Any:
+        from groundstation.live.stream import Tee
+
+        return Tee(log, self._live.stream)
+
+    def close(self) -> tuple[Any, dict[str, str]]:
+        stats = self._live.close()
+        return stats, _live_metadata(stats, self._bind)
 
 
 def _check_view(view: str | None, bind: str, ports: dict[str, int]) -> Any:

@@ -11,72 +11,13 @@ period ``t_k - t_{k-1}`` (asynchronous flight). Jitter is the period error
 from __future__ import annotations
 
 import logging
-import math
-from pathlib import Path
 from typing import Any
 
 from groundstation.flight.loop import FlightResult
-from groundstation.metrics import RunMetrics, metrics_from_records
+from groundstation.metrics import RunMetrics
 from groundstation.mission import Mission
 
 logger = logging.getLogger(__name__)
-
-
-def flight_metrics(mission: Mission, result: FlightResult, *, uri: str) -> RunMetrics:
-    """The metrics JSON of a flight, over the track phase (``model = "flight"``)."""
-    traj = mission.trajectory.trajectory
-    jitter = result.stats.jitter()
-    extra: dict[str, Any] = {
-        "mission": mission.name,
-        "uri": uri,
-        "command_mode": mission.command_mode.value,
-        "completed": result.completed,
-        "failsafe": None if result.failsafe is None else result.failsafe.reason.value,
-        "control_actions_total": result.stats.control_actions,
-        "skipped_deadlines": result.stats.skipped_deadlines,
-        "overruns_total": result.stats.overruns,
-        "jitter_median_ms": jitter.median_ms,
-        "jitter_p99_ms": jitter.p99_ms,
-        "jitter_max_ms": jitter.max_ms,
-        "thrust_map": mission.vehicle.thrust_map.value,
-    }
-    cal = result.thrust_calibration
-    if cal is not None:
-        extra["thrust_calibration"] = {
-            "status": cal.status.value,
-            "scale": cal.scale,
-            "raw_scale": None if math.isnan(cal.raw_scale) else cal.raw_scale,
-            "window_s": cal.window_s,
-            "samples": cal.samples,
-        }
-    return metrics_from_records(
-        result.records,
-        controller=mission.controller.kind.value,
-        model="flight",
-        trajectory=traj.name,
-        omega=traj.omega,
-        preset=mission.controller.options.preset,
-        phases=("track",),
-        extra=extra,
-    )
-
-
-def flight_identity(
-    mission: Mission, result: FlightResult, *, uri: str, log_path: Path
-) -> dict[str, Any]:
-    """The metrics JSON's ``run`` object of a flight: which mission, vehicle and log, how it
-    ended, and the software versions (docs/metrics.md#metrics-json)."""
-    from groundstation.flightlog.writer import software_versions
-
-    return {
-        "mission": mission.name,
-        "uri": uri,
-        "log": str(log_path),
-        "command_mode": mission.command_mode.value,
-        "completed": result.completed,
-        "failsafe": None if result.failsafe is None else result.failsafe.reason.value,
-        "versions": software_versions(),
-    }
 
 
 def summary_table(mission: Mission, result: FlightResult, metrics: RunMetrics) -> Any:

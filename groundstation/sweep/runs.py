@@ -7,9 +7,7 @@ this process and returns its result row (factors, metrics, compute statistics, p
 
 from __future__ import annotations
 
-import contextlib
 import hashlib
-import io
 import itertools
 import json
 import math
@@ -191,7 +189,7 @@ def _toml(table: dict[str, Any], prefix: str = "") -> str:
 def _fly(run: Run) -> dict[str, Any]:
     """``groundstation fly MISSION --uri 'mock://0?lockstep=1&latency_ms=..&loss=..&seed=..'``
     in this process, with the run's controller, duration and compensation."""
-    from groundstation.commands.fly import _fly as fly
+    from groundstation.flight.mission_run import fly_mission, prepare_flight
 
     data = tomllib.loads(run.mission_toml)
     ctrl = data.setdefault("controller", {})
@@ -202,7 +200,7 @@ def _fly(run: Run) -> dict[str, Any]:
     with tempfile.TemporaryDirectory(prefix="sweep-") as tmp:
         mission = Path(tmp) / "mission.toml"
         mission.write_text(_toml(data), encoding="utf-8")
-        out = Path(tmp) / "metrics.json"
-        with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):
-            fly(mission, [uri], Path(tmp) / "flight.mcap", out, False)
-        return json.loads(out.read_text(encoding="utf-8"))  # type: ignore[no-any-return]
+        setup = prepare_flight(mission, [uri], log_path=Path(tmp) / "flight.mcap")
+        run = fly_mission(setup)
+        run.raise_for_outcome()
+        return run.document
