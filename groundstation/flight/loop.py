@@ -368,7 +368,9 @@ class FlightLoop:
             state = replace(initial_state(self.mission, self.Ts), mode=Mode.TAKEOFF)
         state = start(state, plan)
         # Under --realtime: above the flight's other threads (they exist by now).
-        promote_current_thread()
+        refused = promote_current_thread()
+        if refused is not None:
+            self._event("warning", refused)
         enabled = gc.isenabled()
         gc.collect()
         gc.freeze()

@@ -4,11 +4,19 @@
 process's threads ahead of every ordinary (``SCHED_OTHER``) process, so that
 CPU-bound work elsewhere on the machine no longer delays the control thread's
 wake-up at its deadline; ``mlockall(MCL_CURRENT | MCL_FUTURE)`` keeps its pages
-in RAM so that no tick waits for a page fault. On Linux the policy of
-``sched_setscheduler(0, …)`` applies to the calling thread and is inherited by
-the threads it starts afterwards (cflib's packet thread, the log sidecar, the
-simulated Crazyflie's physics thread): call :func:`enter_realtime` before the
-link is opened.
+in RAM so that no tick waits for a page fault.
+
+Every thread of the process needs the policy, not only the control thread: they
+share one interpreter lock, and a ``SCHED_OTHER`` thread that holds it when the
+control thread wakes is preempted by the ordinary load (for a whole CFS slice,
+or longer) while the control thread waits for the lock (priority inversion;
+traced on the loaded 2-core machine: the log's flush thread, started before the
+policy was taken, held it for 236 ms and the pose went stale). On Linux
+``sched_setscheduler(0, …)`` applies to the calling thread only, and threads
+started afterwards inherit it (cflib's packet threads, the log sidecar, a
+simulated Crazyflie's physics thread); the threads that already exist (the
+flight log's flusher, OpenBLAS's worker threads of numpy and scipy) are set one
+by one through their thread ids (``/proc/self/task``).
 
 Both need privileges (``CAP_SYS_NICE`` / an ``RLIMIT_RTPRIO`` above 0 for the
 policy, ``CAP_IPC_LOCK`` / a large enough ``RLIMIT_MEMLOCK`` for the lock);
@@ -21,6 +29,7 @@ from __future__ import annotations
 import ctypes
 import ctypes.util
 import os
+import threading
 from dataclasses import dataclass
 
 PRIORITY = 40  # of 1..99: below a PREEMPT_RT kernel's threaded interrupts (50): USB, radio
@@ -36,9 +45,14 @@ class RealtimeReport:
     priority: int  # 0 if refused
     memory_locked: bool
     problems: tuple[str, ...]  # what was refused, with the fix
+    threads: int = 0  # threads of the process now under ``policy`` (the caller's included)
 
     def describe(self) -> str:
-        got = f"{self.policy} priority {self.priority}" if self.priority else "normal priority"
+        got = (
+            f"{self.policy} priority {self.priority} on {self.threads} thread(s)"
+            if self.priority
+            else "normal priority"
+        )
         mem = "memory locked" if self.memory_locked else "memory not locked"
         text = f"real time: {got}, {mem}"
         return text + ("; " + "; ".join(self.problems) if self.problems else "")
@@ -66,6 +80,28 @@ def _set_policy(priority: int) -> tuple[str, int, str | None]:
     )
 
 
+def thread_ids() -> list[int]:
+    """Native ids of this process's threads (Linux ``/proc/self/task``; else the caller's)."""
+    try:
+        return sorted(int(t) for t in os.listdir("/proc/self/task"))
+    except OSError:
+        return [threading.get_native_id()]
+
+
+def _set_threads(tids: list[int], policy: int, priority: int) -> tuple[int, str | None]:
+    """Put the threads ``tids`` under ``policy`` at ``priority``: (how many, first refusal)."""
+    done, refused = 0, None
+    for tid in tids:
+        try:
+            os.sched_setscheduler(tid, policy, os.sched_param(priority))
+            done += 1
+        except ProcessLookupError:
+            continue  # the thread ended meanwhile
+        except OSError as exc:
+            refused = refused or f"thread {tid}: {exc.strerror or exc}"
+    return done, refused
+
+
 def _lock_memory() -> str | None:
     name = ctypes.util.find_library("c")
     try:
@@ -83,44 +119,66 @@ def _lock_memory() -> str | None:
 
 
 def enter_realtime(priority: int = PRIORITY) -> RealtimeReport:
-    """Take SCHED_FIFO (else SCHED_RR) at ``priority`` and lock memory, where permitted."""
+    """Take SCHED_FIFO (else SCHED_RR) at ``priority`` for every thread of the process (the
+    caller's first; those started later inherit it) and lock memory, where permitted."""
     policy, prio, policy_problem = _set_policy(priority)
+    threads = 0
+    if prio:
+        me = threading.get_native_id()
+        others = [t for t in thread_ids() if t != me]
+        done, refused = _set_threads(others, getattr(os, policy), prio)
+        threads = 1 + done
+        if refused is not None:
+            policy_problem = (
+                f"{len(others) - done} of the process's other threads kept normal priority "
+                f"({refused}); they can hold the interpreter lock while the control thread waits"
+            )
     mem_problem = _lock_memory()
     problems = tuple(p for p in (policy_problem, mem_problem) if p is not None)
-    return RealtimeReport(policy, prio, mem_problem is None, problems)
+    return RealtimeReport(policy, prio, mem_problem is None, problems, threads)
 
 
-def promote_current_thread() -> bool:
-    """Put the calling thread one priority step above the process's other threads.
+def promote_current_thread() -> str | None:
+    """Put the calling thread one priority step above the process's other threads, and
+    every other thread that runs at normal priority at the calling thread's priority.
 
     The threads started after :func:`enter_realtime` (cflib's, the log sidecar, a
     simulated Crazyflie's physics) inherit its policy and priority; at equal SCHED_FIFO
     priority a busy one is never preempted by the control thread when it wakes, so the
-    control thread calls this once its helpers exist. A no-op (False) when the thread
-    does not run under SCHED_FIFO or SCHED_RR.
+    control thread calls this once its helpers exist. A thread that still runs at
+    normal priority (started by code that chose its own policy) is raised too: it
+    shares the interpreter lock. A no-op when the thread does not run under
+    SCHED_FIFO or SCHED_RR. Returns what was refused (None: all done).
     """
     if not hasattr(os, "sched_getscheduler"):
-        return False
+        return None
     policy = os.sched_getscheduler(0)
     if policy not in (os.SCHED_FIFO, os.SCHED_RR):
-        return False
+        return None
     p = os.sched_getparam(0).sched_priority
+    me = threading.get_native_id()
+    normal = []
+    for tid in thread_ids():
+        try:
+            if tid != me and os.sched_getscheduler(tid) not in (os.SCHED_FIFO, os.SCHED_RR):
+                normal.append(tid)
+        except OSError:
+            continue  # ended meanwhile
+    _, refused = _set_threads(normal, policy, p)
     try:
         os.sched_setscheduler(
             0, policy, os.sched_param(min(p + 1, os.sched_get_priority_max(policy)))
         )
-    except OSError:
-        return False
-    return True
+    except OSError as exc:
+        refused = refused or f"the control thread: {exc.strerror or exc}"
+    return None if refused is None else f"real time: not every thread raised ({refused})"
 
 
 def leave_realtime() -> None:
-    """Back to SCHED_OTHER and unlocked memory (tests and benchmarks that fly twice)."""
+    """Every thread back to SCHED_OTHER, memory unlocked (tests and benchmarks that fly
+    twice in one process)."""
     if hasattr(os, "sched_setscheduler"):
-        try:
-            os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
-        except OSError:
-            pass
+        _set_threads(thread_ids(), os.SCHED_OTHER, 0)
     name = ctypes.util.find_library("c")
     try:
         ctypes.CDLL(name, use_errno=True).munlockall()
