@@ -265,6 +265,15 @@ class CflibDriver(Driver):
             conf.start()
             self._blocks.append(conf)
 
+    @property
+    def crazyflie(self):  # noqa: ANN201 - cflib's Crazyflie (untyped); None before connect
+        """The connected cflib ``Crazyflie`` (for the onboard app: drivers/onboard_app.py)."""
+        return self._cf
+
+    def set_parameter(self, name: str, value: str) -> bool:
+        """Set a parameter and wait for the vehicle's echo (False: not in its TOC)."""
+        return self._param(name, value)
+
     def _param(self, name: str, value: str) -> bool:
         """Set a parameter and wait (wall time, at most PARAM_CONFIRM_S) for the echo.
 

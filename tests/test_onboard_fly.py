@@ -1,144 +1,125 @@
-"""The generated controller flown as the emulated firmware's out-of-tree controller.
+"""``groundstation fly --onboard``: the generated controller flies the track as the simulated
+firmware's out-of-tree controller (issue 16, item 5).
 
-The export's host build is loaded into ``mock://`` (``sim.out_of_tree``); the trajectory is
-uploaded through cflib's trajectory-memory API, the controller selected and started with
-cflib's parameter API, and the vehicle held at the start by position setpoints streamed
-as a ground station would (the firmware's watchdog wants them). The onboard flight is
-compared with the ground-station eIC flight of the same mission (lock step, no latency).
+Through the CLI on ``mock://…?lockstep=1``: the export's host build loaded into the
+simulated firmware, the trajectory uploaded through cflib's trajectory-memory API, the
+controller selected and started with cflib's parameter API, the flight watched through
+the log. Compared with the ground-station eIC flight of the same mission (no latency),
+and the inputs that exit 2 before anything connects.
 """
 
 from __future__ import annotations
 
 import json
-import struct
 from pathlib import Path
 
 import numpy as np
 import pytest
-from cflib.crazyflie import Crazyflie
-from cflib.crazyflie.mem import MemoryElement
-from cflib.crazyflie.mem.trajectory_memory import Poly4D
-from cflib.crazyflie.syncCrazyflie import SyncCrazyflie
 from typer.testing import CliRunner
 
 from groundstation.cli import app
-from groundstation.control.model import Axis
-from groundstation.core.constants import Z_ORIGIN_HEIGHT
-from groundstation.drivers.mock.link import get_clock, get_simulated_crazyflie, register_mock_driver
-from groundstation.drivers.mock.oot import OOT_CONTROLLER_ID
-from groundstation.metrics import AxisSeries, metrics_from_arrays
-from groundstation.mission import parse_mission
-from groundstation.onboard.export import export_mission
-from groundstation.onboard.host import HostLibrary, build_host_library
-from groundstation.onboard.poly import PIECE_BYTES
+from groundstation.drivers.mock.link import get_simulated_crazyflie
+from groundstation.flightlog.reader import read_flight_log
 
 MISSION = Path("missions/lab_lemniscate_eic.toml")
-HOLD_S = 12.0  # PID position hold at the start point before gsic.run = 1 (its z integrator
-# winds up on the floor and needs seconds to settle the overshoot)
-
-URI_QUERY = "lockstep=1"
-
-register_mock_driver()
+runner = CliRunner()
 
 
-@pytest.fixture(scope="module")
-def export(tmp_path_factory):
-    mission = parse_mission(MISSION.read_text(), source=str(MISSION))
-    d = tmp_path_factory.mktemp("onboard-fly")
-    exp = export_mission(mission, d)
-    return mission, exp, HostLibrary(build_host_library(d / "src"))
-
-
-def _pieces(blob: bytes) -> list[Poly4D]:
-    out = []
-    for i in range(0, len(blob), PIECE_BYTES):
-        f = struct.unpack("<33f", blob[i : i + PIECE_BYTES])
-        polys = [Poly4D.Poly(list(f[8 * a : 8 * a + 8])) for a in range(4)]
-        out.append(Poly4D(f[32], *polys))
-    return out
-
-
-def _fly_onboard(export, number: int):
-    """Upload, select, hold at the mission's start point (0.75 m off the track's first
-    sample, as the ground-station flight holds it), run the track; per 100 Hz step the estimate the
-    app used, the true state, the reference and the app's inputs."""
-    mission, exp, lib = export
-    traj = exp.trajectory
-    blob = (exp.directory / "trajectory.bin").read_bytes()
-    lib.bind_trajectory(blob, traj.pieces, traj.steps)
-    start = [float(v) for v in mission.takeoff.start]  # as the ground station: a step at k = 0
-    steps = []
-    with SyncCrazyflie(f"mock://{number}?{URI_QUERY}", cf=Crazyflie()) as scf:
-        cf, clock, sim = scf.cf, get_clock(number), get_simulated_crazyflie(number)
-        app_ = sim.out_of_tree
-        app_.load(lib, pieces=traj.pieces, steps=traj.steps)
-
-        def record(t: float) -> None:
-            if app_.tracking and app_.k > len(steps):
-                est, true = sim.quad.estimate, sim.true_state()
-                steps.append(
-                    (np.r_[est.position, est.velocity], np.r_[true.position, true.velocity],
-                     list(app_.u), app_.fallback_bits)
-                )  # fmt: skip
-
-        sim.tick_hooks.append(record)
-        (mem,) = cf.mem.get_mems(MemoryElement.TYPE_TRAJ)
-        mem.trajectory = _pieces(blob)
-        assert mem.write_data_sync()
-        assert bytes(sim.memory.trajectory[: len(blob)]) == blob
-        cf.param.set_value("stabilizer.controller", OOT_CONTROLLER_ID)
-        t = clock.now()
-        end_hold = t + HOLD_S
-        started = False
-        while len(steps) < traj.steps:
-            cf.commander.send_position_setpoint(start[0], start[1], start[2], 0.0)
-            t += 0.01
-            clock.sleep_until(t)
-            if not started and t >= end_hold:
-                cf.param.set_value("gsic.run", 1)
-                started = True
-            assert t < end_hold + traj.steps * 0.01 + 5.0, "the track did not run"
-        cf.param.set_value("gsic.run", 0)
-        cf.commander.send_stop_setpoint()
-        clock.sleep_until(clock.now() + 0.1)
-        assert not app_.tracking
-    return steps
-
-
-def _metrics(mission, lib, steps, which: int):
-    K = len(steps)
-    series = []
-    for a, axis in enumerate((Axis.X, Axis.Y, Axis.Z)):
-        s = np.array([[st[which][a], st[which][3 + a]] for st in steps])
-        if axis is Axis.Z:
-            s[:, 0] -= Z_ORIGIN_HEIGHT
-        ref = np.array([lib.reference(a, k) for k in range(K)])
-        u = np.array([st[2][a] for st in steps])
-        ok = np.array([not (st[3] >> a) & 1 for st in steps])
-        series.append(AxisSeries(axis=axis, state=s, reference=ref, u=u, ok=ok))
-    return metrics_from_arrays(
-        controller="eic", model="flight", trajectory="lab", omega=0.6, series=series, w=0.01,
-        compute_s=np.zeros(K), preset=mission.controller.options.preset,
+def _fly(tmp_path: Path, name: str, uri: str, *extra: str):
+    metrics, log = tmp_path / f"{name}.json", tmp_path / f"{name}.mcap"
+    res = runner.invoke(
+        app, ["fly", str(MISSION), "--uri", uri, "--metrics", str(metrics), "--log", str(log),
+              *extra],
     )  # fmt: skip
+    return res, metrics, log
 
 
-def test_onboard_flight_matches_the_ground_station_eic_flight(export, tmp_path):
-    mission, _, lib = export
-    steps = _fly_onboard(export, 11)
-    assert len(steps) == export[1].trajectory.steps
-    onboard = _metrics(mission, lib, steps, 0)  # the estimate, as the ground station scores
-    truth = _metrics(mission, lib, steps, 1)
-    metrics = tmp_path / "gs.json"
-    res = CliRunner().invoke(
-        app, ["fly", str(MISSION), "--uri", f"mock://12?{URI_QUERY}", "--metrics", str(metrics),
-              "--log", str(tmp_path / "gs.mcap")],
-    )  # fmt: skip
+def test_fly_onboard_matches_the_ground_station_eic_flight(tmp_path) -> None:
+    res, metrics, log = _fly(tmp_path, "onboard", "mock://11?lockstep=1", "--onboard")
+    assert res.exit_code == 0, res.output
+    onboard = json.loads(metrics.read_text())
+    # The vehicle flew every sample of the track itself (the app counted them).
+    assert get_simulated_crazyflie(11).out_of_tree.k >= 3000
+    flight = read_flight_log(log)
+    assert flight.complete and flight.metadata["onboard"]["steps"] == "3000"
+    texts = [e.text for e in flight.events]
+    assert any(t.startswith("onboard: the vehicle flies the track") for t in texts)
+    assert any(t.startswith("onboard: gsic.run = 0 after") for t in texts)
+    # The track's recorded inputs are the vehicle's: c arrives as FP16 in the app's log.
+    c = np.array([[a.output.c for a in r.axes] for r in flight.steps if r.phase == "track"])
+    assert len(c) == 3000 and np.all(np.float16(c) == c) and np.any(c > 0.0)
+    assert runner.invoke(app, ["logs", "verify", str(log)]).exit_code == 0
+
+    res, metrics, _ = _fly(tmp_path, "gs", "mock://12?lockstep=1")
     assert res.exit_code == 0, res.output
     gs = json.loads(metrics.read_text())
     print(
-        f"onboard ISE {onboard.ISE:.4f} E {onboard.E:.3f} (true path ISE {truth.ISE:.4f}); "
+        f"onboard ISE {onboard['ISE']:.4f} E {onboard['E']:.3f}; "
         f"ground station ISE {gs['ISE']:.4f} E {gs['E']:.3f}"
     )
-    assert onboard.infeasible_steps == 0 and onboard.constraint_violations == 0
-    assert abs(onboard.ISE / gs["ISE"] - 1.0) <= 0.02
-    assert abs(onboard.E / gs["E"] - 1.0) <= 0.02
+    assert onboard["infeasible_steps"] == 0 and onboard["constraint_violations"] == 0
+    assert abs(onboard["ISE"] / gs["ISE"] - 1.0) <= 0.02
+    assert abs(onboard["E"] / gs["E"] - 1.0) <= 0.02
+
+
+def test_a_stale_pose_during_the_onboard_track_hands_back_and_lands(tmp_path) -> None:
+    # The pose stops for 0.5 s in the middle of the track: the ground station takes the
+    # vehicle back (gsic.run = 0), lands blind, then closed loop once the pose is back.
+    uri = "mock://13?lockstep=1&dropout_after_s=20&dropout_s=0.5"
+    res, metrics, log = _fly(tmp_path, "stale", uri, "--onboard")
+    assert res.exit_code == 1, res.output
+    assert "failsafe stale-pose" in res.output
+    flight = read_flight_log(log)
+    assert flight.complete
+    texts = [e.text for e in flight.events]
+    released = next(i for i, t in enumerate(texts) if t.startswith("onboard: gsic.run = 0"))
+    assert "stale-pose" in texts[released - 1]
+    assert not get_simulated_crazyflie(13).out_of_tree.tracking
+    assert flight.steps[-1].position[2] < 0.1  # on the floor
+
+
+@pytest.mark.parametrize(
+    ("change", "uri", "reason"),
+    [
+        (('kind = "eic"', 'kind = "mpc"'), "mock://14", "'mpc' cannot run onboard"),
+        (("duration_s = 30.0", "duration_s = 120.0"), "mock://14",
+         "does not fit the firmware's trajectory memory"),
+        (None, "udp://127.0.0.1:19850", "cannot load the generated controller"),
+    ],
+)  # fmt: skip
+def test_bad_onboard_flights_exit_2_before_connecting(tmp_path, change, uri, reason) -> None:
+    mission = MISSION
+    if change is not None:
+        mission = tmp_path / "m.toml"
+        mission.write_text(MISSION.read_text().replace(*change))
+    log = tmp_path / "x.mcap"
+    res = runner.invoke(app, ["fly", str(mission), "--uri", uri, "--onboard", "--log", str(log)])
+    assert res.exit_code == 2, res.output
+    assert reason in res.output and "Traceback" not in res.output
+    assert not log.exists()  # nothing connected, no log
+
+
+def test_a_firmware_without_the_app_is_refused_with_the_fix() -> None:
+    from groundstation.core.errors import UserInputError
+    from groundstation.drivers.onboard_app import OnboardApp
+
+    class Toc:
+        def __init__(self, names: set[str]) -> None:
+            self.names = names
+
+        def get_element_by_complete_name(self, name: str):
+            return name if name in self.names else None
+
+    class Cf:  # a stock firmware: its own parameters and logs, no gsic group
+        param = type("P", (), {"toc": Toc({"stabilizer.controller"})})()
+        log = type("L", (), {"toc": Toc({"stateEstimate.x"})})()
+
+    class Driver:
+        uri = "radio://0/80/2M/E7E7E7E7E7"
+        crazyflie = Cf()
+
+    with pytest.raises(UserInputError) as err:
+        OnboardApp(Driver()).check()  # type: ignore[arg-type]
+    text = str(err.value)
+    assert "gsic.run" in text and "gsic.k" in text
+    assert "groundstation onboard export" in text and "flash" in text

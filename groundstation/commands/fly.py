@@ -97,6 +97,16 @@ def fly_command(
     foxglove_port: Annotated[
         int, typer.Option(help="Foxglove WebSocket port (--view foxglove).")
     ] = 8765,
+    onboard: Annotated[
+        bool,
+        typer.Option(
+            "--onboard",
+            help="Fly the track with the vehicle's own position loop (the mission's IC/eIC "
+            "exported as the firmware's out-of-tree controller; docs/onboard.md): upload the "
+            "trajectory, select the controller, start it, watch and land as in any flight. "
+            "mock:// runs the export's host build; a Crazyflie needs its firmware built with it.",
+        ),
+    ] = False,
 ) -> None:
     """Fly MISSION: take off, track the trajectory with its controller at 100 Hz, land.
 
@@ -118,6 +128,7 @@ def fly_command(
         view=view,
         bind=bind,
         ports={"--web-port": web_port, "--grpc-port": grpc_port, "--foxglove-port": foxglove_port},
+        onboard=onboard,
     )
 
 
@@ -134,12 +145,11 @@ def _fly(
     view: str | None = None,
     bind: str = "127.0.0.1",
     ports: dict[str, int] | None = None,
+    onboard: bool = False,
 ) -> None:
-    from rich.console import Console
+    import tempfile
 
-    from groundstation.commands.status import LiveStatus
-    from groundstation.commands.summary import summary_lines, summary_table
-    from groundstation.flight.mission_run import fly_mission, prepare_flight
+    from groundstation.flight.mission_run import prepare_flight
 
     setup = prepare_flight(mission_path, uris, log_path=log_path, log_dir=log_dir)
     m, uri = setup.mission, setup.uri
@@ -154,6 +164,44 @@ def _fly(
                 "create it or choose another path"
             )
     live_view = _check_view(view, bind, ports or {})
+    with tempfile.TemporaryDirectory(prefix="gs-onboard-") as export_dir:
+        design = None
+        if onboard:
+            from groundstation.flight.onboard import prepare_onboard
+
+            # exit 2 before anything connects: MPC, z-distance, a trajectory over the memory
+            design = prepare_onboard(m, uri, Path(export_dir))
+        _fly_and_report(
+            setup,
+            metrics_path,
+            parallel,
+            recover_crash,
+            realtime,
+            live_view,
+            bind,
+            ports or {},
+            design,
+        )
+
+
+def _fly_and_report(
+    setup: Any,
+    metrics_path: Path | None,
+    parallel: bool,
+    recover_crash: bool,
+    realtime: bool,
+    live_view: Any,
+    bind: str,
+    ports: dict[str, int],
+    onboard: Any,
+) -> None:
+    from rich.console import Console
+
+    from groundstation.commands.status import LiveStatus
+    from groundstation.commands.summary import summary_lines, summary_table
+    from groundstation.flight.mission_run import fly_mission
+
+    m, uri = setup.mission, setup.uri
     console = Console(stderr=True)
     out = Console()
 
@@ -193,6 +241,7 @@ def _fly(
         status_panel=lambda: LiveStatus(mission_name=m.name, uri=uri, console=console),
         start_live=start_live,
         notify=lambda text: console.print(text, highlight=False, soft_wrap=True),
+        onboard=onboard,
     )
     out.print(summary_table(m, run.result, run.metrics))
     for line in summary_lines(run.result, run.metrics):

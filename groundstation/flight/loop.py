@@ -30,7 +30,7 @@ import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
-from typing import NoReturn, Protocol
+from typing import NoReturn, Protocol, runtime_checkable
 
 import numpy as np
 
@@ -111,6 +111,28 @@ class AxisRunner(Protocol):
 
     def step(self, states: np.ndarray, k: int) -> tuple[ControlOutput, ...]:
         """states: (n_axes, 2) [m, m/s]; k: buffer row of the current sample (plan.row)."""
+        ...
+
+
+@runtime_checkable
+class TrackDelegate(Protocol):
+    """A runner that hands the track to another controller (the vehicle's own position
+    loop: groundstation.flight.onboard.OnboardTrack)."""
+
+    def ticks(self, state: FlightState, ticks: int) -> int:
+        """The periods the machine advances on this tick (``ticks``: the clock's)."""
+        ...
+
+    def outputs(self, action: Action) -> tuple[ControlOutput, ...] | None:
+        """The axes' outputs of this flying tick, or None: the runner's step gives them."""
+        ...
+
+    def release(self) -> None:
+        """Take the vehicle back (an action that does not fly the nominal plan, the end)."""
+        ...
+
+    def bind(self, event: Callable[[str, str], None]) -> None:
+        """Where its events go (level, text): the flight log."""
         ...
 
 
@@ -250,6 +272,9 @@ class FlightLoop:
         self.battery = BatteryFilter(Ts=Ts)
         self.phases_reached: list[str] = []
         self.controlled = controlled_axes(mission.command_mode)
+        self.delegate = runner if isinstance(runner, TrackDelegate) else None
+        if self.delegate is not None:
+            self.delegate.bind(self._event)
         self.thrust_calibration: ThrustCalibration | None = None
         self._calibrate = (
             mission.vehicle.calibrate_thrust and mission.command_mode is CommandMode.THRUST
@@ -379,6 +404,8 @@ class FlightLoop:
             self._await_fresh_pose()
             self.state = self._run(state)
         finally:
+            if self.delegate is not None:
+                self.delegate.release()
             gc.unfreeze()
             if enabled:
                 gc.enable()
@@ -420,6 +447,8 @@ class FlightLoop:
             t_run = t_now - self.t0
 
             pose = self.driver.latest_pose()
+            if self.delegate is not None:
+                ticks = self.delegate.ticks(state, ticks)
             inputs = Tick(
                 t=t_run,
                 now=t_now,
@@ -433,6 +462,8 @@ class FlightLoop:
             )
             state, action = step(state, inputs)
             self._apply(action)
+            if self.delegate is not None and action.kind is not ActionKind.FLY:
+                self.delegate.release()
             if action.kind is ActionKind.STOP and state.mode is Mode.STOPPED:
                 self._send(None)
                 break
@@ -444,7 +475,14 @@ class FlightLoop:
                     runner = SafetyAxes(tuple(self.controlled), action.plan, self.safety)
                 states = _axis_states(pose, self.controlled)
                 try:
-                    outputs = runner.step(states, action.plan.row(action.k))
+                    delegated = None
+                    if self.delegate is not None:
+                        delegated = self.delegate.outputs(action)
+                    outputs = (
+                        delegated
+                        if delegated is not None
+                        else runner.step(states, action.plan.row(action.k))
+                    )
                     bad = [
                         a.value
                         for a, o in zip(self.controlled, outputs, strict=True)

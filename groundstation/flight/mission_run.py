@@ -22,12 +22,15 @@ from contextlib import AbstractContextManager
 from dataclasses import dataclass
 from datetime import UTC, datetime
 from pathlib import Path
-from typing import Any, Protocol
+from typing import TYPE_CHECKING, Any, Protocol
 
 from groundstation.core.errors import FlightError, UserInputError
 from groundstation.flight.loop import FlightResult, StatusSnapshot
 from groundstation.metrics import RunMetrics
 from groundstation.mission import Mission
+
+if TYPE_CHECKING:
+    from groundstation.flight.onboard import OnboardDesign
 
 SWITCH_INTERVAL_S = 0.0005
 """[s] the interpreter's thread switch interval while flying."""
@@ -283,17 +286,20 @@ def fly_mission(
     status_panel: Callable[[], AbstractContextManager[StatusPanel | None]] | None = None,
     start_live: Callable[[Any, dict[str, str]], LiveSession | None] | None = None,
     notify: Callable[[str], None] | None = None,
+    onboard: OnboardDesign | None = None,
 ) -> MissionRun:
     """Fly ``setup``: open the log, connect, preflight, fly, land, close the log.
 
     ``status_panel()``: a context manager giving where the live status goes;
     ``start_live(writer, metadata)``: a started live view or None (a failure there
     removes the log, nothing flew); ``notify(text)``: messages for the operator
-    (the real-time report). SIGINT and SIGTERM are routed to the flight's
-    interrupt (land; a second one stops the motors) while it flies. Raises
-    :class:`NotConnectedError` (no log left) when the link never came up,
-    :class:`FlightError` for a refused preflight or a failed log; the failsafe of
-    a flight that flew is in the result (:meth:`MissionRun.raise_for_outcome`).
+    (the real-time report); ``onboard``: the track is flown by the vehicle's own
+    position loop (groundstation.flight.onboard, ``fly --onboard``). SIGINT and
+    SIGTERM are routed to the flight's interrupt (land; a second one stops the
+    motors) while it flies. Raises :class:`NotConnectedError` (no log left) when
+    the link never came up, :class:`FlightError` for a refused preflight or a
+    failed log; the failsafe of a flight that flew is in the result
+    (:meth:`MissionRun.raise_for_outcome`).
     """
     import json
 
@@ -309,6 +315,8 @@ def fly_mission(
     # (imported when called: tests substitute the loop's Interrupt)
     m, uri, log_path = setup.mission, setup.uri, setup.log_path
     metadata = flight_metadata(setup, parallel=parallel)
+    if onboard is not None:
+        metadata["onboard"] = "1"
     opts = m.controller.options
     horizon = window_rows(m.controller.kind, opts)
     interrupt = Interrupt()
@@ -323,6 +331,8 @@ def fly_mission(
             mission_text=m.source_text,
             mission_name=setup.mission_path.name,
         )
+        if onboard is not None:
+            writer.add_metadata("onboard", onboard.info)
     except BaseException:
         restore_handlers(previous)
         raise
@@ -385,7 +395,9 @@ def fly_mission(
                     mission=m,
                     driver=driver,
                     horizon=horizon,
-                    make_runner=make_runner,
+                    make_runner=make_runner
+                    if onboard is None
+                    else onboard.wrap(make_runner, driver, uri),
                     log=flight_log,
                     interrupt=interrupt,
                     status=sidecar.status,

@@ -477,14 +477,16 @@ float gsic_thrust_command(float thrust_n) {{
 """
 
 
-THRUST_UNCOMPENSATED = """  /* firmware without battery compensation: the command is the PWM
-   * ratio; per-motor curve f(pwm) = A pwm^2 + B pwm + C [N] (groundstation/core/constants.py) */
+THRUST_UNCOMPENSATED = """  /* the mission's [vehicle] thrust_map = "{thrust_map}": firmware without
+   * battery compensation, the command is the PWM ratio; per-motor curve
+   * f(pwm) = A pwm^2 + B pwm + C [N] (groundstation/core/constants.py) */
   const float A = {curve_a}f, B = {curve_b}f, C = {curve_c}f;
   const float f = 0.25f * thrust_n;
   if (!(thrust_n > 0.0f) || f <= C) return 0.0f;
   float pwm = (-B + __builtin_sqrtf(B * B - 4.0f * A * (C - f))) / (2.0f * A);"""
 
-THRUST_COMPENSATED = """  /* battery-compensated firmware (motors.c, the stock default): the
-   * command is the per-motor thrust as a fraction of f_max = {motor_f_max} N, times 65535 */
+THRUST_COMPENSATED = """  /* the mission's [vehicle] thrust_map = "{thrust_map}": battery-
+   * compensated firmware (motors.c, the stock default), the command is the per-motor thrust
+   * as a fraction of f_max = {motor_f_max} N, times 65535 */
   if (!(thrust_n > 0.0f)) return 0.0f;
   float pwm = (0.25f * thrust_n) * {motor_scale}f;"""

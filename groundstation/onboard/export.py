@@ -124,6 +124,7 @@ def generate_sources(
         "curve_a": repr(THRUST_CURVE[0]),
         "curve_b": repr(THRUST_CURVE[1]),
         "curve_c": repr(THRUST_CURVE[2]),
+        "thrust_map": mission.vehicle.thrust_map.value,
     }
     # the mission's thrust map: what the firmware makes of the command (core.thrust_map)
     thrust_map = ThrustCommandMap(mission.vehicle.thrust_map)
@@ -132,7 +133,9 @@ def generate_sources(
     else:
         f_max = thrust_map.thrust_max_per_motor
         body = csource.THRUST_COMPENSATED.format(
-            motor_f_max=repr(f_max), motor_scale=repr(float(np.float32(UINT16_MAX / f_max)))
+            thrust_map=fields["thrust_map"],
+            motor_f_max=repr(f_max),
+            motor_scale=repr(float(np.float32(UINT16_MAX / f_max))),
         )
     fields["thrust_command_body"] = body
     data = (
@@ -182,6 +185,7 @@ def export_mission(mission: Mission, directory: Path) -> OnboardExport:
             "preset": mission.controller.options.preset.value,
             "horizon": int(mission.controller.options.horizon),
             "velocity_reference": mission.trajectory.velocity.value,
+            "thrust_map": mission.vehicle.thrust_map.value,
             "design_keys": {k: d.key for k, d in designs.items()},
             "trajectory": {
                 "pieces": traj.pieces,

@@ -26,7 +26,9 @@ GLUE = r"""/* out_of_tree_controller.c: the {kind_upper} position loop as the fi
  * of the track is flown by gsic_step (position loop, 100 Hz) and the firmware's attitude
  * and rate PIDs (500 Hz). A stop setpoint (thrust 0, the commander's watchdog included)
  * or gsic.run = 0 hands back to the PID controller at once, and so does a non-finite
- * command (a diverged state estimate). */
+ * command (a diverged state estimate). The collective thrust becomes the base motor
+ * command through the mission's [vehicle] thrust_map = "{thrust_map}" (gsic_thrust_command
+ * in gsic.c): build for the firmware that map describes. */
 #include <stdbool.h>
 #include <stdint.h>
 #include <string.h>
@@ -235,7 +237,12 @@ firmware's PID. The track is `{traj.steps}` samples at 100 Hz, uploaded as
 `{traj.pieces}` poly4d pieces of {traj.samples_per_piece * traj.Ts:g} s
 (`trajectory.bin`, {traj.pieces * PIECE_BYTES} of the {TRAJECTORY_MEMORY_BYTES} bytes of the
 trajectory memory; largest error against the mission's trajectory
-{traj.fit_error_m:.2e} m).
+{traj.fit_error_m:.2e} m). The collective thrust becomes the base motor command through
+the mission's `[vehicle] thrust_map = "{mission.vehicle.thrust_map.value}"`
+(`gsic_thrust_command` in `src/gsic.c`): `compensated-2.1+` or `compensated-upgrade` for
+the stock, battery-compensated firmware (`65535 · (F/4) / f_max`, with the propellers'
+`f_max`), `uncompensated` for a firmware without that compensation (the PWM thrust
+curve). Export again after changing it.
 
 ## Build
 
@@ -250,6 +257,10 @@ trajectory memory; largest error against the mission's trajectory
 with.)
 
 ## Fly
+
+`groundstation fly MISSION.toml --onboard --uri radio://…` does all of the following on a
+vehicle flashed with this build, and takes off, lands and watches it as any flight (every
+failsafe of the ground station; `gsic.run = 0` before each landing). By hand:
 
 1. Upload `trajectory.bin` into the trajectory memory at offset 0 (cflib:
    `cf.mem.get_mems(MemoryElement.TYPE_TRAJ)[0]`, write the bytes as they are; they are
@@ -269,7 +280,9 @@ Parameters `gsic.offset`, `gsic.pieces` (default {traj.pieces}), `gsic.steps`
 ## Not verified without a Crazyflie
 
 The C was checked against the Python controller on the host and bit for bit on an
-emulated STM32F405 (QEMU `netduinoplus2`); the glue in `src/out_of_tree_controller.c` has
-not been compiled against the firmware nor flown here. Check the signs on the bench first
-(a small manual displacement must produce a restoring attitude), then fly the hover.
+emulated STM32F405 (QEMU `netduinoplus2`), and flown as the simulated Crazyflie's
+out-of-tree controller (its host build); the glue in `src/out_of_tree_controller.c` was
+compiled against the firmware's headers but not linked into a firmware image nor flown.
+Check the signs on the bench first (a small manual displacement must produce a restoring
+attitude), then fly the hover.
 """
