@@ -104,7 +104,6 @@ def prepare_onboard(mission: Mission, uri: str, directory: Path) -> OnboardDesig
     library = build_host_library(directory / "src") if uri.startswith("mock://") else None
     traj = exp.trajectory
     info = {
-        "directory": str(directory),
         "controller": exp.kind.value,
         "pieces": str(traj.pieces),
         "steps": str(traj.steps),
