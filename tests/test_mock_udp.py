@@ -108,3 +108,20 @@ def test_sim_cf_bad_options_exit_2():
         )
         assert r.returncode == 2
         assert "Traceback" not in r.stderr and "error:" in r.stderr
+
+
+def test_sim_cf_listens_on_this_machine_unless_bind_opens_it():
+    r = subprocess.run(
+        [str(GROUNDSTATION), "sim-cf", "--help"], capture_output=True, text=True, timeout=30
+    )
+    assert r.returncode == 0
+    assert "--bind" in r.stdout and "127.0.0.1" in r.stdout and "--host" not in r.stdout
+    for bad, says in (("localhost", "not an IP address"), ("::", "IPv4")):
+        r = subprocess.run(
+            [str(GROUNDSTATION), "sim-cf", "--bind", bad],
+            capture_output=True,
+            text=True,
+            timeout=30,
+        )
+        assert r.returncode == 2, r.stderr
+        assert "Traceback" not in r.stderr and says in r.stderr and "--bind" in r.stderr

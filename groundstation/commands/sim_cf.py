@@ -33,7 +33,14 @@ def sim_cf_command(
         "--lockstep",
         help="Advance simulated time by 10 ms per setpoint received instead of in real time.",
     ),
-    host: str = typer.Option("127.0.0.1", "--host", help="Address to listen on."),
+    bind: str = typer.Option(
+        "127.0.0.1",
+        "--bind",
+        metavar="ADDR",
+        help="IPv4 address to listen on: 127.0.0.1 (default) reaches only this machine; "
+        "0.0.0.0 opens the simulated vehicles to the network, with no authentication "
+        "(any host that sends can fly them).",
+    ),
     allow_clients: bool = typer.Option(
         False,
         "--allow-clients",
@@ -47,10 +54,17 @@ def sim_cf_command(
     ),
 ) -> None:
     """Serve simulated Crazyflies over UDP: connect with cflib to udp://HOST:PORT."""
+    from groundstation.commands.replay import _check_bind, _loopback
     from groundstation.core.errors import UserInputError
     from groundstation.drivers.mock.faults import parse_mock_uri
     from groundstation.drivers.mock.udp_server import UdpCrazyflieServer
 
+    bind = _check_bind(bind)
+    if ":" in bind:
+        raise UserInputError(
+            f"--bind {bind}: sim-cf serves IPv4 (cflib's udp:// driver); use 127.0.0.1 (this "
+            "machine only, the default), 0.0.0.0 (all IPv4 interfaces) or one of its addresses"
+        )
     if not 1 <= count <= MAX_VEHICLES:
         raise UserInputError(f"--count {count} is out of range; give 1..{MAX_VEHICLES}")
     if not 1 <= port <= 65536 - count:
@@ -68,7 +82,7 @@ def sim_cf_command(
             servers.append(
                 UdpCrazyflieServer(
                     port + k,
-                    host=host,
+                    host=bind,
                     lockstep=lockstep,
                     faults=parsed.faults,
                     allow_clients=allow_clients,
@@ -94,6 +108,12 @@ def sim_cf_command(
     mode = "lock-step (10 ms per setpoint)" if servers[0].lockstep else "real time"
     for s in servers:
         typer.echo(f"simulated Crazyflie on {s.uri} ({mode}); Ctrl-C to stop", err=True)
+    if not _loopback(bind):
+        typer.echo(
+            f"warning: listening on the network ({bind}), no authentication: any host that "
+            "sends can fly these vehicles",
+            err=True,
+        )
     threads = [
         threading.Thread(target=s.serve_forever, name=f"sim-cf-{s.port}", daemon=True)
         for s in servers
