@@ -282,7 +282,8 @@ class SimulatedCrazyflie:
         """Hand the plant's controller what the supervisor lets through of the commanded
         setpoint (after every setpoint and every 10 ms)."""
         eff = self.out_of_tree.override(self.supervisor.effective_setpoint(self.commander.setpoint))
-        if eff != self.quad.setpoint:
+        current = self.quad.setpoint
+        if eff is not current and eff != current:
             self.quad.set_setpoint(eff)
 
     def console(self, text: str) -> None:
@@ -337,60 +338,68 @@ class SimulatedCrazyflie:
 
     def _snapshot(self) -> Snapshot:
         quad = self.quad
-        est = quad.estimate
-        px, py, pz = (float(v) for v in est.position)
-        vx, vy, vz = (float(v) for v in est.velocity)
-        qx, qy, qz, qw = (float(v) for v in est.quaternion)
-        roll, pitch, yaw = (float(v) for v in est.rpy)
+        px, py, pz = quad._est_p
+        vx, vy, vz = quad._est_v
+        qx, qy, qz, qw = quad._q
+        roll, pitch, yaw = euler_from_quaternion(qx, qy, qz, qw)
         wx, wy, wz = quad._w
         deg = 180.0 / math.pi
         pwm = quad._pwm
         v = self.battery.voltage
         dropout = self.faults.in_dropout(quad.t)
-        sup = self.supervisor.bits()
         acc = self.supervisor.acc
-        return {
-            "x": px,
-            "y": py,
-            "z": pz,
-            "vx": vx,
-            "vy": vy,
-            "vz": vz,
-            "roll": roll * deg,
-            "pitch": -pitch * deg,  # legacy: logged inverted
-            "yaw": yaw * deg,
-            "qx": qx,
-            "qy": qy,
-            "qz": qz,
-            "qw": qw,
-            "quat_c": float(compress_quaternion([qx, qy, qz, qw])),
-            "rateRoll": wx,
-            "ratePitch": -wy,
-            "rateYaw": wz,
-            "var": self.estimator.var,
-            "lh_status": 0.0 if dropout else 2.0,
-            "lh_bs": 0.0 if dropout else 3.0,
-            "vbat": v,
-            "pm_state": 3.0 if v < self.param_value("pm.lowVoltage") else 0.0,
-            "bat_level": max(0.0, min(100.0, 100.0 * self.battery.soc)),
-            "sup_bits": float(sup),
-            "stab_roll": roll * deg,
-            "stab_pitch": -pitch * deg,
-            "stab_yaw": yaw * deg,
-            "stab_thrust": quad.controller.actuator_thrust,
-            "m1": pwm[0],
-            "m2": pwm[1],
-            "m3": pwm[2],
-            "m4": pwm[3],
-            "canfly": float(bool(sup & (1 << BIT_CAN_FLY))),
-            "flying": float(self.supervisor.flying),
-            "tumbled": float(self.supervisor.tumbled),
-            "acc_x": acc[0],
-            "acc_y": acc[1],
-            "acc_z": acc[2],
-            "acc_norm": self.supervisor.acc_norm,
-            "mem_errors": float(self.memory.tester_write_errors),
-        }
+        snap = _LazySnapshot(self._snapshot_rest)
+        snap.update(
+            {
+                "x": px,
+                "y": py,
+                "z": pz,
+                "vx": vx,
+                "vy": vy,
+                "vz": vz,
+                "roll": roll * deg,
+                "pitch": -pitch * deg,  # legacy: logged inverted
+                "yaw": yaw * deg,
+                "qx": qx,
+                "qy": qy,
+                "qz": qz,
+                "qw": qw,
+                "rateRoll": wx,
+                "ratePitch": -wy,
+                "rateYaw": wz,
+                "var": self.estimator.var,
+                "lh_status": 0.0 if dropout else 2.0,
+                "lh_bs": 0.0 if dropout else 3.0,
+                "vbat": v,
+                "bat_level": max(0.0, min(100.0, 100.0 * self.battery.soc)),
+                "stab_roll": roll * deg,
+                "stab_pitch": -pitch * deg,
+                "stab_yaw": yaw * deg,
+                "stab_thrust": quad.controller.actuator_thrust,
+                "m1": pwm[0],
+                "m2": pwm[1],
+                "m3": pwm[2],
+                "m4": pwm[3],
+                "flying": float(self.supervisor.flying),
+                "tumbled": float(self.supervisor.tumbled),
+                "acc_x": acc[0],
+                "acc_y": acc[1],
+                "acc_z": acc[2],
+                "acc_norm": self.supervisor.acc_norm,
+                "mem_errors": float(self.memory.tester_write_errors),
+            }
+        )
+        return snap
+
+    def _snapshot_rest(self, snap: Snapshot) -> None:
+        """The snapshot's costlier values, computed only when a running block logs one
+        (the state has not moved since :meth:`_snapshot`)."""
+        q = self.quad._q
+        sup = self.supervisor.bits()
+        snap["quat_c"] = float(compress_quaternion([q[0], q[1], q[2], q[3]]))
+        snap["pm_state"] = 3.0 if self.battery.voltage < self.param_value("pm.lowVoltage") else 0.0
+        snap["sup_bits"] = float(sup)
+        snap["canfly"] = float(bool(sup & (1 << BIT_CAN_FLY)))
 
     # ------------------------------------------------------------------ packets
     def handle(self, port: int, channel: int, data: bytes) -> list[Packet]:
@@ -445,6 +454,23 @@ class SimulatedCrazyflie:
     def lose(self) -> bool:
         """Draw whether a streaming packet is lost (``loss`` of the URI)."""
         return self.faults.loss > 0.0 and self._loss_rng.random() < self.faults.loss
+
+
+class _LazySnapshot(dict):
+    """A :data:`Snapshot` whose missing values ``fill(snapshot)`` adds on first use."""
+
+    __slots__ = ("_fill",)
+
+    def __init__(self, fill: Callable[[Snapshot], None]) -> None:
+        super().__init__()
+        self._fill = fill
+
+    def __missing__(self, key: str) -> float:
+        fill, self._fill = self._fill, None
+        if fill is None:
+            raise KeyError(key)
+        fill(self)
+        return self[key]
 
 
 def _gain_setter(pid, term: str) -> Callable[[float], None]:  # noqa: ANN001

@@ -22,6 +22,7 @@ import math
 import struct
 from typing import TYPE_CHECKING
 
+from groundstation.core.rotations import yaw_from_quaternion
 from groundstation.drivers.mock.commander import PRIORITY_HIGHLEVEL
 from groundstation.drivers.mock.crtp import ENOEXEC, PORT_HIGH_LEVEL, Packet
 from groundstation.drivers.mock.params import F32, U8
@@ -92,10 +93,10 @@ class HighLevelCommander:
         self.planner.stop()
 
     def _tell_state(self) -> None:
-        est = self.fw.quad.estimate
-        self.pos = tuple(float(v) for v in est.position)  # type: ignore[assignment]
-        self.vel = tuple(float(v) for v in est.velocity)  # type: ignore[assignment]
-        self.yaw = float(est.rpy[2])
+        quad = self.fw.quad
+        self.pos = tuple(quad._est_p)  # type: ignore[assignment]
+        self.vel = tuple(quad._est_v)  # type: ignore[assignment]
+        self.yaw = yaw_from_quaternion(*quad._q)
 
     def info_bits(self, t: float) -> int:
         """Bits 8-10 of ``supervisor.info``: active (flying or landing), finished, disabled."""

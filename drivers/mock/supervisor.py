@@ -338,12 +338,13 @@ class Supervisor:
         """Accelerometer [g]: the body-frame specific force, from the velocity change over
         the last step (a floor impact shows as its mean over that step)."""
         quad = self.fw.quad
-        v = quad._v
+        v0, v1, v2 = quad._v
         if h > 0.0:
-            ax, ay, az = ((v[i] - self._v_prev[i]) / h for i in range(3))
+            u0, u1, u2 = self._v_prev
+            ax, ay, az = (v0 - u0) / h, (v1 - u1) / h, (v2 - u2) / h
         else:
             ax = ay = az = 0.0
-        self._v_prev = (v[0], v[1], v[2])
+        self._v_prev = (v0, v1, v2)
         fx, fy, fz = ax / GRAVITY, ay / GRAVITY, az / GRAVITY + 1.0
         qx, qy, qz, qw = quad._q
         # body = Rᵀ world
@@ -362,7 +363,8 @@ class Supervisor:
             r01 * fx + r11 * fy + r21 * fz + n(0.0, ACC_NOISE_G),
             r02 * fx + r12 * fy + r22 * fz + n(0.0, ACC_NOISE_G),
         )
-        self.acc_norm = math.sqrt(sum(a * a for a in self.acc))
+        a0, a1, a2 = self.acc
+        self.acc_norm = math.sqrt(a0 * a0 + a1 * a1 + a2 * a2)
         self._acc_peak_dev = max(self._acc_peak_dev, abs(self.acc_norm - 1.0))
 
     def _tumble_check(self, t: float) -> bool:

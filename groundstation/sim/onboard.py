@@ -58,6 +58,9 @@ THRUST_BASE = 36000.0  # PID_VEL_THRUST_BASE
 THRUST_MIN = 20000.0  # PID_VEL_THRUST_MIN
 RP_LIMIT_DEG = 20.0 * 1.1  # PID_VEL_ROLL_MAX · rpLimitOverhead
 VEL_MAX = 1.0 * 1.1  # PID_POS_VEL_*_MAX · velMaxOverhead
+_DEG = 180.0 / math.pi
+_DT_ATT = 1.0 / ATTITUDE_RATE_HZ  # [s]
+_OFF = (0.0, 0.0, 0.0, 0.0)
 
 
 class SetpointKind(str, Enum):
@@ -175,7 +178,25 @@ class Pid:
             error = _wrap_deg(error)
             delta = _wrap_deg(delta)
         self.prev_measured = measured
-        return self._output(error, delta / self.dt)
+        # _output, inlined: this runs six times per 500 Hz attitude step
+        g = self.gains
+        dt = self.dt
+        integ = self.integ + error * dt
+        lim = g.i_limit
+        if lim > 0.0:
+            if integ > lim:
+                integ = lim
+            elif integ < -lim:
+                integ = -lim
+        self.integ = integ
+        out = g.kp * error + g.kd * (delta / dt) + g.ki * integ
+        lim = g.output_limit
+        if lim > 0.0:
+            if out > lim:
+                out = lim
+            elif out < -lim:
+                out = -lim
+        return out
 
     def _output(self, error: float, deriv: float) -> float:
         g = self.gains
@@ -235,9 +256,19 @@ def power_distribution(
 def power_distribution_cap(m: Motors) -> Motors:
     """``powerDistributionCap``: keep the differences, lower all by the excess over 65535,
     clip at 0 (no idle thrust)."""
-    top = max(m)
+    m1, m2, m3, m4 = m
+    top = max(m1, m2, m3, m4)
     excess = top - PWM_MAX if top > PWM_MAX else 0.0
-    return tuple(0.0 if v - excess < 0.0 else v - excess for v in m)  # type: ignore[return-value]
+    m1 -= excess
+    m2 -= excess
+    m3 -= excess
+    m4 -= excess
+    return (
+        0.0 if m1 < 0.0 else m1,
+        0.0 if m2 < 0.0 else m2,
+        0.0 if m3 < 0.0 else m3,
+        0.0 if m4 < 0.0 else m4,
+    )
 
 
 class MotorStage:
@@ -275,18 +306,18 @@ class MotorStage:
         if v < FIRMWARE_COMPENSATION_MIN_VBAT:
             return power_distribution_cap((0.0, 0.0, 0.0, 0.0))
         cache = self._numerators
-        comp = []
-        for c in mix:
+        comp = [0.0, 0.0, 0.0, 0.0]
+        for i in range(4):
+            c = mix[i]
             if c <= 0.0:
-                comp.append(0.0)
                 continue
             num = cache.get(c)
             if num is None:
                 if len(cache) >= self._CACHE_LIMIT:
                     cache.clear()
                 num = cache[c] = compensated_numerator(fit, c)
-            comp.append(float(int(num / v)))
-        return power_distribution_cap(tuple(comp))  # type: ignore[arg-type]
+            comp[i] = float(int(num / v))
+        return power_distribution_cap(comp)  # type: ignore[arg-type]
 
 
 class OnboardController:
@@ -404,35 +435,39 @@ class OnboardController:
         that :class:`MotorStage` turns into PWM ratios."""
         sp = self.setpoint
         kind = sp.kind
-        deg = 180.0 / math.pi
-        roll, pitch, yaw = (a * deg for a in attitude_rad)
-        off = (0.0, 0.0, 0.0, 0.0)
-        if kind in (SetpointKind.NONE, SetpointKind.STOP):
+        deg = _DEG
+        roll = attitude_rad[0] * deg
+        pitch = attitude_rad[1] * deg
+        yaw = attitude_rad[2] * deg
+        if kind is SetpointKind.NONE or kind is SetpointKind.STOP:
             self._reset_all(yaw, roll, pitch)
             self.actuator_thrust = 0.0
-            self.motor_command = off
-            return off
-        dt = 1.0 / ATTITUDE_RATE_HZ
+            self.motor_command = _OFF
+            return _OFF
         if kind is SetpointKind.POSITION or kind is SetpointKind.FULL_STATE:
             self.desired_yaw_deg = sp.yaw * deg
         else:
-            self.desired_yaw_deg = _wrap_deg(self.desired_yaw_deg + sp.yaw_rate * deg * dt)
-        if kind in (SetpointKind.RPYT, SetpointKind.ZDISTANCE, SetpointKind.ALT_HOLD):
+            self.desired_yaw_deg = _wrap_deg(self.desired_yaw_deg + sp.yaw_rate * deg * _DT_ATT)
+        if (
+            kind is SetpointKind.RPYT
+            or kind is SetpointKind.ZDISTANCE
+            or kind is SetpointKind.ALT_HOLD
+        ):
             self.desired_roll_deg = sp.roll * deg
             self.desired_pitch_deg = sp.pitch * deg
         if kind is SetpointKind.RPYT or kind is SetpointKind.RATE:
             self.actuator_thrust = sp.thrust_pwm
         if self.actuator_thrust <= 0.0:
             self._reset_all(yaw, roll, pitch)
-            self.motor_command = off
-            return off
+            self.motor_command = _OFF
+            return _OFF
         rate_roll_des = self.pid_roll.update_measured(self.desired_roll_deg, roll)
         rate_pitch_des = self.pid_pitch.update_measured(self.desired_pitch_deg, pitch)
         rate_yaw_des = self.pid_yaw.update_measured(self.desired_yaw_deg, yaw, wrap_deg=True)
         if kind is SetpointKind.RATE:  # roll and pitch in velocity mode: rates given
             rate_roll_des, rate_pitch_des = sp.roll_rate * deg, sp.pitch_rate * deg
         self.rate_desired_deg = (rate_roll_des, rate_pitch_des, rate_yaw_des)
-        gx, gy, gz = (w * deg for w in gyro_rad_s)
+        gx, gy, gz = gyro_rad_s[0] * deg, gyro_rad_s[1] * deg, gyro_rad_s[2] * deg
         u_roll = _sat_int16(self.pid_roll_rate.update_measured(rate_roll_des, gx))
         u_pitch = _sat_int16(self.pid_pitch_rate.update_measured(rate_pitch_des, gy))
         u_yaw = _sat_int16(self.pid_yaw_rate.update_measured(rate_yaw_des, gz))

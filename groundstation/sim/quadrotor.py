@@ -83,6 +83,9 @@ logger = logging.getLogger(__name__)
 PHYSICS_HZ = 1000
 _ATT_EVERY = PHYSICS_HZ // ATTITUDE_RATE_HZ  # 2
 _POS_EVERY = PHYSICS_HZ // POSITION_RATE_HZ  # 10
+_H = 1.0 / PHYSICS_HZ  # [s] physics step
+_POS_H = 1.0 / POSITION_RATE_HZ  # [s] position-loop step
+_MOTORS_OFF = (0.0, 0.0, 0.0, 0.0)
 
 FORSTER_PWM = "forster-pwm"
 """``QuadrotorParams.propellers`` value for Förster 2015's PWM curve (no voltage)."""
@@ -247,7 +250,7 @@ class Quadrotor:
         noise: bool = True,
         motor_thrust: float = 0.0,
     ) -> None:
-        self.params = params or QuadrotorParams()
+        self.params = params or QuadrotorParams()  # also caches its constants
         self.controller = OnboardController(gains)
         self._rng = random.Random(seed)
         self._noise = noise
@@ -275,6 +278,23 @@ class Quadrotor:
         self._est_p = list(self._p)
         self._est_v = [0.0, 0.0, 0.0]
         self._update_estimate(0.0)
+
+    @property
+    def params(self) -> QuadrotorParams:
+        """The plant's constants (assignable: a new set takes effect at the next step)."""
+        return self._params
+
+    @params.setter
+    def params(self, params: QuadrotorParams) -> None:
+        self._params = params
+        # the per-step constants, computed as the step used to compute them every time
+        self._alpha = (1.0 / PHYSICS_HZ) / params.motor_tau
+        self._d = params.arm / math.sqrt(2.0)
+        self._k_tau = params.yaw_torque_per_thrust
+        if params.propellers == FORSTER_PWM:
+            self._thrust_poly = None
+        else:
+            self._thrust_poly = PROPELLERS[params.propellers].vmotor2thrust
 
     # -- commands (SI, right-handed) ----------------------------------------
     def set_setpoint(self, setpoint: Setpoint) -> None:
@@ -391,41 +411,70 @@ class Quadrotor:
             self._est_p[i] = self._p[i] + self._bias[i] + jitter + self._reset_offset[i]
             self._est_v[i] = self._v[i] + vj
 
+    def _motor_targets(self, pwm: tuple[float, float, float, float]) -> list[float]:
+        """Steady thrust [N] of each motor at its PWM ratio and the present battery voltage:
+        :meth:`QuadrotorParams.motor_thrust` for the four at once."""
+        prm = self._params
+        poly = self._thrust_poly
+        scale = prm.thrust_scale
+        out = [0.0, 0.0, 0.0, 0.0]
+        if poly is None:
+            a, b, c = FORSTER_THRUST_CURVE
+            for i in range(4):
+                u = pwm[i]
+                if u > 0.0:
+                    out[i] = scale * (a * u * u + b * u + c)
+            return out
+        k0, k1, k2, k3 = poly
+        vbat = self.vbat
+        for i in range(4):
+            u = pwm[i]
+            if u > 0.0:
+                v = u / 65535.0 * vbat
+                f = k0 + v * (k1 + v * (k2 + v * k3))
+                out[i] = scale * (f if f > 0.0 else 0.0)
+        return out
+
     def _physics_step(self) -> None:
-        prm = self.params
-        h = 1.0 / PHYSICS_HZ
+        prm = self._params
+        h = _H
         k = self._step
         qx, qy, qz, qw = self._q
         if k % _POS_EVERY == 0:
-            self._update_estimate(1.0 / POSITION_RATE_HZ)
+            self._update_estimate(_POS_H)
             yaw = math.atan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
             self.controller.position_step(tuple(self._est_p), tuple(self._est_v), yaw)
-        self.motors.filter_voltage(self.vbat)
+        motors = self.motors
+        motors.filter_voltage(self.vbat)
         if k % _ATT_EVERY == 0:
-            rpy = quaternion_to_rpy(qx, qy, qz, qw)
-            mix = self.controller.attitude_step(rpy, (self._w[0], self._w[1], self._w[2]))
+            w = self._w
+            mix = self.controller.attitude_step(
+                quaternion_to_rpy(qx, qy, qz, qw), (w[0], w[1], w[2])
+            )
             if not self.motors_enabled or self.crashed:
-                pwm = (0.0, 0.0, 0.0, 0.0)
+                pwm = _MOTORS_OFF
             else:
-                pwm = self.motors.ratios(mix)
+                pwm = motors.ratios(mix)
             self._pwm = pwm
-            vbat = self.vbat
-            self._target = [prm.motor_thrust(u, vbat) for u in pwm]
-        self._step += 1
-        self.t = self._step * h
+            self._target = self._motor_targets(pwm)
+        k += 1
+        self._step = k
+        self.t = k * h
 
         # motors: first-order lag towards the steady thrust of the driven voltage
         f = self._f
-        alpha = h / prm.motor_tau
+        alpha = self._alpha
         target = self._target
-        for i in range(4):
-            f[i] += (target[i] - f[i]) * alpha
-        f1, f2, f3, f4 = f
+        f1 = f[0] + (target[0] - f[0]) * alpha
+        f2 = f[1] + (target[1] - f[1]) * alpha
+        f3 = f[2] + (target[2] - f[2]) * alpha
+        f4 = f[3] + (target[3] - f[3]) * alpha
+        f[0], f[1], f[2], f[3] = f1, f2, f3, f4
         total = f1 + f2 + f3 + f4
-        d = prm.arm / math.sqrt(2.0)
+        d = self._d
         tx = d * (-f1 - f2 + f3 + f4)
         ty = d * (-f1 + f2 + f3 - f4)
-        tz = prm.yaw_torque_per_thrust * (-f1 + f2 - f3 + f4)
+        tz = self._k_tau * (-f1 + f2 - f3 + f4)
 
         # translational dynamics
         m = prm.mass
@@ -433,9 +482,9 @@ class Quadrotor:
         by = 2.0 * (qy * qz - qx * qw)
         bz = 1.0 - 2.0 * (qx * qx + qy * qy)
         v = self._v
-        ax = (total * bx - prm.drag[0] * v[0]) / m
-        ay = (total * by - prm.drag[1] * v[1]) / m
-        az = (total * bz - prm.drag[2] * v[2]) / m - prm.gravity
+        vx, vy, vz = v
+        kdx, kdy, kdz = prm.drag
+        az = (total * bz - kdz * vz) / m - prm.gravity
 
         if self.on_ground and az <= 0.0:
             # on the floor: yaw kept; it may rock on its feet and slide
@@ -445,13 +494,14 @@ class Quadrotor:
             return
         self.on_ground = False
 
-        v[0] += ax * h
-        v[1] += ay * h
-        v[2] += az * h
+        vx += (total * bx - kdx * vx) / m * h
+        vy += (total * by - kdy * vy) / m * h
+        vz += az * h
+        v[0], v[1], v[2] = vx, vy, vz
         p = self._p
-        p[0] += v[0] * h
-        p[1] += v[1] * h
-        p[2] += v[2] * h
+        p[0] += vx * h
+        p[1] += vy * h
+        p[2] += vz * h
 
         # rotational dynamics (body frame)
         jx, jy, jz = prm.inertia
@@ -477,10 +527,10 @@ class Quadrotor:
             self._q = [nx / n, ny / n, nz / n, nw / n]
 
         if p[2] <= 0.0:
-            self.last_impact_speed = -v[2]
-            if -v[2] > prm.crash_speed:
+            self.last_impact_speed = -vz
+            if -vz > prm.crash_speed:
                 self.crashed = True
-                logger.info("crashed into the floor at %.2f m/s", -v[2])
+                logger.info("crashed into the floor at %.2f m/s", -vz)
             p[2] = 0.0
             self._v = [0.0, 0.0, 0.0]
             self._w = [0.0, 0.0, 0.0]
