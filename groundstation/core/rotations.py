@@ -29,8 +29,10 @@ def euler_from_quaternion(qx: float, qy: float, qz: float, qw: float) -> tuple[f
     """(φ, θ, ψ) [rad] of a unit quaternion; θ is clamped to ±π/2 at the singularity."""
     roll = math.atan2(2.0 * (qw * qx + qy * qz), 1.0 - 2.0 * (qx * qx + qy * qy))
     s = 2.0 * (qw * qy - qz * qx)
-    pitch = math.asin(max(-1.0, min(1.0, s)))
-    return roll, pitch, yaw_from_quaternion(qx, qy, qz, qw)
+    pitch = math.asin(s if -1.0 <= s <= 1.0 else -1.0 if s < -1.0 else 1.0)  # NaN gives π/2
+    # ψ as in yaw_from_quaternion, written out: the plant calls this at 500 Hz
+    yaw = math.atan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
+    return roll, pitch, yaw
 
 
 def yaw_from_quaternion(qx: float, qy: float, qz: float, qw: float) -> float:

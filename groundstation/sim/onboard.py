@@ -217,6 +217,8 @@ class Pid:
 
 def _wrap_deg(a: float) -> float:
     """a wrapped into [-180, 180] in constant time (a loop never ends for |a| ~ 1e30)."""
+    if -180.0 <= a <= 180.0:  # the IEEE remainder of these is a itself
+        return a
     return math.remainder(a, 360.0) if math.isfinite(a) else 0.0
 
 

@@ -396,20 +396,26 @@ class Quadrotor:
     def _update_estimate(self, h: float) -> None:
         """Lighthouse-like estimate: truth + white jitter + Gauss–Markov bias."""
         p = self.params
-        if self._noise and h > 0.0:
+        noise = self._noise
+        gauss = self._rng.gauss
+        bias = self._bias
+        if noise and h > 0.0:
             a = math.exp(-h / p.bias_tau)
             s = p.bias_std * math.sqrt(1.0 - a * a)
             for i in range(3):
-                old = self._bias[i]
-                self._bias[i] = a * old + s * self._rng.gauss(0.0, 1.0)
-                self._bias_rate[i] = (self._bias[i] - old) / h
+                old = bias[i]
+                bias[i] = a * old + s * gauss(0.0, 1.0)
+                self._bias_rate[i] = (bias[i] - old) / h
+        offset = self._reset_offset
+        pos, vel = self._p, self._v
+        est_p, est_v = self._est_p, self._est_v
         for i in range(3):
-            jitter = self._rng.gauss(0.0, p.jitter_std) if self._noise else 0.0
-            vj = self._rng.gauss(0.0, p.velocity_jitter_std) if self._noise else 0.0
-            if h > 0.0 and self._reset_offset[i] != 0.0:
-                self._reset_offset[i] *= math.exp(-h / self._reset_tau)
-            self._est_p[i] = self._p[i] + self._bias[i] + jitter + self._reset_offset[i]
-            self._est_v[i] = self._v[i] + vj
+            jitter = gauss(0.0, p.jitter_std) if noise else 0.0
+            vj = gauss(0.0, p.velocity_jitter_std) if noise else 0.0
+            if h > 0.0 and offset[i] != 0.0:
+                offset[i] *= math.exp(-h / self._reset_tau)
+            est_p[i] = pos[i] + bias[i] + jitter + offset[i]
+            est_v[i] = vel[i] + vj
 
     def _motor_targets(self, pwm: tuple[float, float, float, float]) -> list[float]:
         """Steady thrust [N] of each motor at its PWM ratio and the present battery voltage:
