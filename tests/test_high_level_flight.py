@@ -235,3 +235,29 @@ def test_far_position_setpoint_takes_off_and_arrives():
             for a, b in zip(f.path, f.path[10::10], strict=False)
         ]
         assert max(speeds) < 1.0 * 1.1 * math.sqrt(2) + 0.2  # xyVelMax per body axis
+
+
+def test_spiral_flies_the_arc_and_turns():
+    """cflib's ``spiral`` (command 11): a quarter turn counter-clockwise at r = 0.3 m,
+    climbing 0.2 m in 4 s, from yaw 0 forward: the arc about the point 0.3 m to the left
+    ends 0.3 m ahead and 0.3 m left, heading 90°; the true path keeps to the circle (the
+    straight chord would pass 9 cm inside it half way)."""
+    with SyncCrazyflie("mock://0?lockstep=1&seed=8", cf=Crazyflie()) as scf:
+        f = Flight(scf)
+        hl = f.cf.high_level_commander
+        hl.takeoff(0.5, 2.0)
+        f.run(4.0)
+        start = f.position().copy()
+        centre = start[:2] + np.array([0.0, 0.3])
+        t0 = f.clock.now()
+        hl.spiral(math.pi / 2, 0.3, 0.3, 0.2, 4.0)
+        f.run(6.0)
+        end = f.position()
+        assert end == pytest.approx(start + np.array([0.3, 0.3, 0.2]), abs=0.06)
+        assert f.sim.true_state().rpy[2] == pytest.approx(math.pi / 2, abs=0.1)
+        arc = [p for t, p in f.path if t0 + 1.0 <= t <= t0 + 4.0]
+        radii = [np.linalg.norm(p[:2] - centre) for p in arc]
+        assert min(radii) > 0.3 - 0.04 and max(radii) < 0.3 + 0.04
+        heights = [p[2] for p in arc]
+        assert min(np.diff(heights)) > -0.005  # climbs all along
+        assert heights[-1] - heights[0] > 0.1

@@ -7,6 +7,7 @@ import socket
 import subprocess
 import sys
 import threading
+import time
 from pathlib import Path
 
 import cflib.crtp
@@ -17,6 +18,7 @@ from mock_helpers import HOLD_S, TARGET_Z, fly_with_synclogger, free_udp_port
 
 from groundstation.core.errors import ConnectTimeoutError, UserInputError
 from groundstation.drivers.connect import open_with_timeout
+from groundstation.drivers.mock.commander import PRIORITY_CRTP
 from groundstation.drivers.mock.udp_server import UdpCrazyflieServer
 
 GROUNDSTATION = Path(sys.executable).with_name("groundstation")
@@ -71,16 +73,71 @@ def test_scan_probe_is_answered():
         thread.join(2.0)
 
 
+def _wait_for(condition, timeout: float = 60.0) -> bool:  # noqa: ANN001
+    """Poll ``condition()`` every 10 ms of wall time until it holds (False after ``timeout``)."""
+    deadline = time.monotonic() + timeout
+    while not condition():
+        if time.monotonic() > deadline:
+            return False
+        time.sleep(0.01)
+    return True
+
+
+def _stream_start(server: UdpCrazyflieServer, out: list) -> None:
+    """Record (simulated time, setpoints received) once a setpoint stream has control."""
+    if _wait_for(lambda: server.sim.commander.priority == PRIORITY_CRTP):
+        with server.sim.lock:
+            out.append((server.sim.t, server.sim.setpoints_received))
+
+
 def test_lockstep_udp_hover_advances_10_ms_per_setpoint():
+    server = UdpCrazyflieServer(free_udp_port(), lockstep=True)
+    thread = threading.Thread(target=server.serve_forever, daemon=True)
+    thread.start()
+    start: list[tuple[float, int]] = []
+    watcher = threading.Thread(target=_stream_start, args=(server, start), daemon=True)
+    watcher.start()
+    try:
+        with SyncCrazyflie(server.uri, cf=Crazyflie()) as scf:
+            rec = fly_with_synclogger(scf, mode="zdistance")
+        assert max(abs(z - TARGET_Z) for z in rec.hold_z) < 0.05
+        # one setpoint per log sample: once the stream has control (before it, time
+        # followed the wall clock), simulated time = 10 ms per setpoint received
+        watcher.join(1.0)
+        [(t0, n0)] = start
+        assert server.sim.t - t0 == pytest.approx(
+            0.01 * (server.sim.setpoints_received - n0), abs=0.05
+        )
+    finally:
+        server.close()
+        thread.join(2.0)
+
+
+def test_lockstep_udp_high_level_flight_follows_the_wall_clock():
+    """`sim-cf --lockstep` and a script of high-level commands and sleeps (no setpoint
+    stream): simulated time follows the wall clock, so the vehicle takes off and lands;
+    a setpoint takes the clock back (10 ms per setpoint, nothing in between)."""
     server = UdpCrazyflieServer(free_udp_port(), lockstep=True)
     thread = threading.Thread(target=server.serve_forever, daemon=True)
     thread.start()
     try:
         with SyncCrazyflie(server.uri, cf=Crazyflie()) as scf:
-            rec = fly_with_synclogger(scf, mode="zdistance")
-        assert max(abs(z - TARGET_Z) for z in rec.hold_z) < 0.05
-        # one setpoint per log sample: simulated time = 10 ms per setpoint received
-        assert server.sim.t == pytest.approx(0.01 * server.sim.setpoints_received, abs=0.05)
+            sim = server.sim
+            hl = scf.cf.high_level_commander
+            t0 = sim.t
+            hl.takeoff(0.4, 1.0)
+            assert _wait_for(lambda: sim.t > t0 + 2.0)
+            assert sim.true_state().position[2] == pytest.approx(0.4, abs=0.05)
+            t1 = sim.t
+            hl.land(0.0, 1.0)
+            assert _wait_for(lambda: sim.t > t1 + 2.0)
+            assert sim.true_state().position[2] == 0.0 and sim.quad.total_pwm == 0.0
+            n = sim.setpoints_received
+            scf.cf.commander.send_setpoint(0.0, 0.0, 0.0, 0)
+            assert _wait_for(lambda: sim.setpoints_received == n + 1)
+            t2 = sim.t
+            time.sleep(0.3)
+            assert sim.t == t2  # the stream has the clock: nothing moves without setpoints
     finally:
         server.close()
         thread.join(2.0)

@@ -17,9 +17,14 @@ bandwidth test, is not dropped by the kernel while the simulation holds its lock
 sender thread paces the answers (:meth:`UdpCrazyflieServer._send`) so that the client's
 own receive buffer does not overflow either.
 
-Real time by default. With ``lockstep=True`` simulated time advances by one control
-period (10 ms) per setpoint received (3:0 and 7:0 packets), so the ground station's
-setpoint stream is the clock; before the first setpoint nothing moves.
+Real time by default. With ``lockstep=True`` the low-level setpoint stream is the clock
+while it has control: simulated time advances by one control period (10 ms) per setpoint
+received (3:0 and 7:0 packets), however long the ground station takes between them. While
+no low-level setpoint has control (before the first one, and after
+``send_notify_setpoint_stop`` handed over to the high-level commander) there is no
+stream to count, so simulated time follows the wall clock, in the same 10 ms steps: a
+script that connects, resets the estimator and flies by high-level commands with sleeps
+in between sees them flown in real time. The next setpoint takes the clock back.
 """
 
 from __future__ import annotations
@@ -32,6 +37,7 @@ import threading
 import time
 
 from groundstation.core.errors import UserInputError
+from groundstation.drivers.mock.commander import PRIORITY_CRTP
 from groundstation.drivers.mock.crtp import PORT_COMMANDER, PORT_GENERIC, Packet
 from groundstation.drivers.mock.engine import SimEngine
 from groundstation.drivers.mock.faults import Faults
@@ -41,6 +47,7 @@ logger = logging.getLogger(__name__)
 
 SCAN_PROBE = b"\xff"
 LOCKSTEP_PERIOD_S = 0.01
+LOCKSTEP_MAX_CATCH_UP_S = 0.1  # [s] of wall time made up at once (a starved process slows down)
 SOCKET_BUFFER_BYTES = 4 << 20
 QUEUE_DATAGRAMS = 8192  # a bound on what a flood can make us hold
 MAX_DATAGRAM = 64  # CRTP: 1 header byte + at most 30 payload bytes
@@ -98,6 +105,8 @@ class UdpCrazyflieServer:
         self._queue: queue.Queue[tuple[bytes, tuple[str, int]]] = queue.Queue(QUEUE_DATAGRAMS)
         self._out: queue.Queue[tuple[bytes, tuple[str, int]]] = queue.Queue(QUEUE_DATAGRAMS)
         self._stop = threading.Event()
+        self._wall_credit = 0.0  # [s] wall time not yet simulated (lock-step, no setpoints)
+        self._last_wall = time.monotonic()
 
     @property
     def uri(self) -> str:
@@ -203,6 +212,20 @@ class UdpCrazyflieServer:
         if self.lockstep and channel == 0 and port in (PORT_COMMANDER, PORT_GENERIC):
             self.engine.advance(self.sim.t + LOCKSTEP_PERIOD_S)
 
+    def follow_wall_clock(self, now: float) -> None:
+        """Lock-step while no low-level setpoint has control (the commander's priority is
+        not the CRTP one): advance by the wall time since the previous call (``now``,
+        ``time.monotonic()``) in 10 ms steps, at most ``LOCKSTEP_MAX_CATCH_UP_S`` at once."""
+        elapsed = min(max(0.0, now - self._last_wall), LOCKSTEP_MAX_CATCH_UP_S)
+        self._last_wall = now
+        if not self.lockstep or self.sim.commander.priority == PRIORITY_CRTP:
+            self._wall_credit = 0.0
+            return
+        self._wall_credit += elapsed
+        while self._wall_credit >= LOCKSTEP_PERIOD_S - 1e-9:
+            self._wall_credit -= LOCKSTEP_PERIOD_S
+            self.engine.advance(self.sim.t + LOCKSTEP_PERIOD_S)
+
     def _read(self) -> None:
         """Socket → bounded queue, as fast as the datagrams come."""
         while not self._stop.is_set():
@@ -225,14 +248,18 @@ class UdpCrazyflieServer:
         sender = threading.Thread(target=self._send, name=f"SimCfUdpOut{self.port}", daemon=True)
         reader.start()
         sender.start()
+        # lock-step: wake every period, for the wall clock while no setpoint stream has control
+        wait = LOCKSTEP_PERIOD_S if self.lockstep else 0.2
         try:
             while not self._stop.is_set():
                 try:
-                    datagram, addr = self._queue.get(timeout=0.2)
+                    datagram, addr = self._queue.get(timeout=wait)
                 except queue.Empty:
                     self._expire(time.monotonic())
-                    continue
-                self.handle_datagram(datagram, addr)
+                else:
+                    self.handle_datagram(datagram, addr)
+                if self.lockstep:
+                    self.follow_wall_clock(time.monotonic())
         finally:
             self._stop.set()
             reader.join(timeout=1.0)

@@ -31,7 +31,9 @@ def sim_cf_command(
     lockstep: bool = typer.Option(
         False,
         "--lockstep",
-        help="Advance simulated time by 10 ms per setpoint received instead of in real time.",
+        help="Advance simulated time by 10 ms per setpoint received instead of in real time "
+        "(while no setpoint stream has control, e.g. a flight by high-level commands only, "
+        "it follows the wall clock).",
     ),
     bind: str = typer.Option(
         "127.0.0.1",
