@@ -116,6 +116,16 @@ class LinkLostError(RuntimeError):
     """The link to the vehicle is gone; nothing more can be sent."""
 
 
+@dataclass(frozen=True)
+class LinkTiming:
+    """What a driver measured of its link's delay (groundstation.flight.link_delay)."""
+
+    firmware_s: tuple[float, ...]  # [s, firmware clock] τ_i: when each pose was sampled
+    received_s: tuple[float, ...]  # [s, flight clock] t_i: when it arrived
+    clock_offset_s: float | None  # [s] θ = flight clock - firmware clock; None: unknown
+    round_trip_s: float  # [s] cflib's ping round trip (95th percentile); NaN: none
+
+
 class Cancelled(FlightError):
     """``connect`` or ``preflight`` stopped early because ``cancel()`` became true."""
 
@@ -176,6 +186,10 @@ class Driver(ABC):
 
     def vehicle_status(self) -> VehicleStatus | None:
         """The latest ``supervisor.info`` (None if the firmware does not report it)."""
+        return None
+
+    def link_timing(self) -> LinkTiming | None:
+        """The link's timestamps and round trip (None: this link measures none)."""
         return None
 
     def recover_crash(self) -> None:

@@ -38,6 +38,7 @@ from groundstation.drivers.base import (
     Cancelled,
     Driver,
     LinkLostError,
+    LinkTiming,
     PoseSample,
     PreflightInfo,
     VehicleStatus,
@@ -51,6 +52,7 @@ _drivers_ready = False
 
 POSE_PERIOD_MS = 10
 STATUS_PERIOD_MS = 100
+TIMING_SAMPLES = 200  # pose (firmware time, arrival) pairs kept for latency_s = "auto"
 VARIANCE_THRESHOLD = 0.001  # cflib.utils.reset_estimator
 PARAM_CONFIRM_S = 1.0  # [s, wall] longest wait for the vehicle to echo a parameter write
 UNLOCK_SETPOINTS = 10  # zero setpoints sent at arming: all lost with probability p^10
@@ -100,6 +102,7 @@ class CflibDriver(Driver):
         self._vehicle: VehicleStatus | None = None
         self._variances: deque[tuple[float, float, float]] = deque(maxlen=10)
         self._seq = 0
+        self._stamps: deque[tuple[float, float]] = deque(maxlen=TIMING_SAMPLES)
         self._lost: str | None = None
         self._connected = threading.Event()
         self._failed: str | None = None
@@ -119,6 +122,7 @@ class CflibDriver(Driver):
         )
         with self._lock:
             self._seq += 1
+            self._stamps.append((timestamp / 1000.0, t))
             self._pose = PoseSample(
                 t=t, position=p, velocity=v, quaternion=self._quat.copy(), seq=self._seq
             )
@@ -414,6 +418,24 @@ class CflibDriver(Driver):
         if self._cf is None or self._lost is not None:
             raise FlightError(f"{self.uri}: not connected; cannot send the crash-recovery request")
         self._cf.supervisor.send_crash_recovery_request()
+
+    def link_timing(self) -> LinkTiming | None:
+        """The pose log's (firmware time, arrival) pairs and cflib's ping round trip. On
+        mock:// the flight clock is the simulated firmware's (offset 0); elsewhere the
+        offset is unknown."""
+        if self._cf is None:
+            return None
+        with self._lock:
+            stamps = list(self._stamps)
+        rtts = getattr(self._cf.link_statistics.latency, "_latencies", None)
+        rtt = self._cf.link_statistics.latency.latency / 1000.0 if rtts else math.nan
+        on_firmware_clock = self.uri.startswith("mock://") and not self._fixed_clock
+        return LinkTiming(
+            firmware_s=tuple(s[0] for s in stamps),
+            received_s=tuple(s[1] for s in stamps),
+            clock_offset_s=0.0 if on_firmware_clock else None,
+            round_trip_s=rtt,
+        )
 
     def latest_pose(self) -> PoseSample | None:
         with self._lock:

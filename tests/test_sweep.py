@@ -52,7 +52,7 @@ def _deterministic(path: Path) -> list[dict]:
     ("extra", "field"),
     [
         ("[factors]\nloss = [0.1]", "factors.loss needs plant = mock"),
-        ("[factors]\nwind_gust = [1.0]", "factors.wind_gust is not supported yet"),
+        ("[factors]\nwind_gust = [1.0]", "factors.wind_gust is called factors.wind_gust_mps"),
         ("[factors]\nlatency_ms = [-1]", "factors.latency_ms.0"),
         ("[factors]\nmass = [1.0]", "factors.mass"),
     ],

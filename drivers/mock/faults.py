@@ -4,6 +4,7 @@ See docs/firmware.md#fault-injection.
 
 ``mock://N?loss=P&latency_ms=L&silent=1&dropout_after_s=T&dropout_s=D&vbat=V&lockstep=1&seed=S``
 ``&constants=C&thrust_scale=K&mass_scale=M&motor_tau_scale=T&thrust_compensation=0``
+``&wind_gust_mps=A&battery_r_ohm=R``
 (and the vehicle faults below; cflib's own radio options ``safelink``, ``autoping``,
 ``ackfilter`` are accepted and have no effect on a link that loses nothing by itself)
 
@@ -44,6 +45,13 @@ Plant and firmware build (docs/plants.md#plant-mismatch-in-the-uri):
 - ``motor_tau_scale``: the motor lag is this times the set's, in [0.1, 10].
 - ``thrust_compensation=0``: firmware built without battery compensation (the motor
   command is the PWM ratio, as in firmware before 2024); default 1, the stock build.
+- ``wind_gust_mps``: peak speed of the horizontal "1 − cosine" wind gusts, one of 2 s every
+  4 s, each in a seeded direction, acting through the drag
+  (:class:`groundstation.sim.quadrotor.QuadrotorParams` ``gust_peak``), in [0, 20] m/s;
+  default 0 (still air).
+- ``battery_r_ohm``: the battery's internal resistance (default 0.12 Ω; a worn cell
+  0.2–0.5 Ω): the voltage sags by ``R I`` under the motors' current
+  (:class:`groundstation.drivers.mock.power.Battery`), in [0, 2] Ω.
 """
 
 from __future__ import annotations
@@ -81,6 +89,8 @@ KNOWN = (
     "mass_scale",
     "motor_tau_scale",
     "thrust_compensation",
+    "wind_gust_mps",
+    "battery_r_ohm",
     *CFLIB_OPTIONS,
 )
 
@@ -107,6 +117,8 @@ class Faults:
     mass_scale: float = 1.0  # true mass / the set's
     motor_tau_scale: float = 1.0  # true motor lag / the set's
     thrust_compensation: bool = True  # firmware compensates for the battery voltage
+    wind_gust_mps: float = 0.0  # [m/s] peak gust speed (0: still air)
+    battery_r_ohm: float = 0.12  # [Ω] the battery's internal resistance
 
     def plant_params(self) -> QuadrotorParams:
         """The simulated vehicle's constants: the set, then the mismatch factors."""
@@ -117,6 +129,7 @@ class Faults:
             mass=base.mass * self.mass_scale,
             motor_tau=base.motor_tau * self.motor_tau_scale,
             compensation=base.compensation and self.thrust_compensation,
+            gust_peak=self.wind_gust_mps,
         )
 
     def in_dropout(self, t: float) -> bool:
@@ -193,6 +206,10 @@ def parse_mock_uri(uri: str) -> MockUri:
             kw[name] = _float(name, value, 0.5, 1.5, "give a factor in [0.5, 1.5], e.g. 0.9")
         elif name == "mass_scale":
             kw[name] = _float(name, value, 0.5, 2.0, "give a factor in [0.5, 2], e.g. 1.1")
+        elif name == "wind_gust_mps":
+            kw[name] = _float(name, value, 0.0, 20.0, "give a peak gust speed in [0, 20] m/s")
+        elif name == "battery_r_ohm":
+            kw[name] = _float(name, value, 0.0, 2.0, "give a resistance in [0, 2] ohm, e.g. 0.3")
         elif name == "motor_tau_scale":
             kw[name] = _float(name, value, 0.1, 10.0, "give a factor in [0.1, 10], e.g. 2")
         elif name in ("silent", "lockstep", "crashed", "locked", "thrust_compensation"):

@@ -126,6 +126,7 @@ class SimulatedCrazyflie:
         self.powered = True
         """False after the power switch turned the STM32 off (then nothing answers)."""
         self.battery = Battery.from_voltage(self.faults.vbat)
+        self.battery.resistance = self.faults.battery_r_ohm
         self.quad.vbat = self.battery.voltage
         self.estimator = Estimator()
         self.stamp_time: Callable[[], float] = lambda: self.quad.t

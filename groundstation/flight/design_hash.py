@@ -35,21 +35,32 @@ def design_metadata(
     axes: tuple[Axis, ...],
     options: ControllerOptions,
     *,
-    latency_s: float = 0.0,
+    latency_s: float | str = 0.0,
+    latency_auto: bool = False,
 ) -> dict[str, str]:
     """Log metadata: ``design_hash`` (the controller), ``design_hash_<axis>`` per axis,
     ``latency_s`` (the compensated input delay [s]) and, for MPC/MPCMB, ``qp_limits_<axis>``
     (JSON: budget, explicit limit, cost model, caps). A nonzero ``latency_s`` enters the
     controller hash (the offline designs do not depend on it); 0 leaves the hash as without
-    compensation."""
+    compensation. ``latency_s = "auto"`` (not estimated yet) enters as ``auto``; an estimated
+    value (``latency_auto``) as ``auto`` and the value used, and ``latency_mode`` is
+    ``auto``."""
     k = ControllerKind(kind)
     per_axis = {a.value: axis_design_hash(k, a, options) for a in axes}
     h = hashlib.sha256(k.value.encode())
     for name, key in per_axis.items():
         h.update(f"|{name}:{key}".encode())
-    if latency_s:
-        h.update(f"|latency_s:{float(latency_s)!r}".encode())
-    out = {"design_hash": h.hexdigest(), "latency_s": f"{float(latency_s):g}"}
+    if latency_s == "auto":
+        h.update(b"|latency_s:auto")
+        out = {"latency_s": "auto", "latency_mode": "auto"}
+    elif latency_auto:
+        h.update(f"|latency_s:auto:{float(latency_s)!r}".encode())
+        out = {"latency_s": f"{float(latency_s):g}", "latency_mode": "auto"}
+    else:
+        if latency_s:
+            h.update(f"|latency_s:{float(latency_s)!r}".encode())
+        out = {"latency_s": f"{float(latency_s):g}"}
+    out = {"design_hash": h.hexdigest(), **out}
     out.update({f"design_hash_{name}": key for name, key in per_axis.items()})
     for a in axes:
         limits = step_limits(k, a, options)

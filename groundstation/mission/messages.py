@@ -97,7 +97,14 @@ class _Place:
                 if self.index is None:
                     self.index = part
                 continue
-            members = [m for m in _union_members(annotation) if isinstance(m, type)]
+            union = _union_members(annotation)
+            if (
+                union
+                and isinstance(part, str)
+                and not any(isinstance(m, type) and issubclass(m, BaseModel) for m in union)
+            ):
+                continue  # a union of plain values: pydantic names the member, not a key
+            members = [m for m in union if isinstance(m, type)]
             if members and isinstance(part, str):
                 tagged = [m for m in members if _tag(m) == part]
                 if tagged:  # the discriminator's tag: not a key of the file

@@ -264,10 +264,12 @@ class ControllerOptionsSection(_Table):
         description="[s] MPC/MPCMB QP time budget per axis step",
     )
 
-    latency_s: Annotated[float, _number(0.0, MAX_LATENCY_S)] = Field(
+    latency_s: Annotated[float, _number(0.0, MAX_LATENCY_S)] | Literal["auto"] = Field(
         default=0.0,
         description="[s] known input delay the controller compensates: it steps on the "
-        "state predicted over round(latency_s / Ts) ticks from the inputs in flight; 0 = off",
+        "state predicted over round(latency_s / Ts) ticks from the inputs in flight; 0 = off; "
+        '"auto" = the loop delay estimated from the link after the preflight (the log\'s '
+        "firmware timestamps, or cflib's round trip)",
     )
 
     @field_validator("mpcmb_coarse_ts")

@@ -130,7 +130,7 @@ class ControllerSpec:
 
     kind: ControllerKind
     options: ControllerOptions
-    latency_s: float = 0.0  # [s] input delay compensated (controller.options.latency_s)
+    latency_s: float | str = 0.0  # [s] input delay compensated; "auto": estimated at preflight
 
 
 @dataclass(frozen=True)

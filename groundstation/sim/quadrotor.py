@@ -4,7 +4,7 @@ See docs/plants.md#3d-crazyflie-plant.
 
 Rigid body (world frame right-handed, z up; body frame x forward, y left):
 
-    m p̈ = R (0, 0, Σ f_i) - m g e_z - k_d ⊙ ṗ
+    m p̈ = R (0, 0, Σ f_i) - m g e_z - k_d ⊙ (ṗ - w(t))
     J ω̇ = τ - ω × J ω,        q̇ = ½ q ⊗ (ω, 0)
 
 Motors (X layout, M1 front right, M2 back right, M3 back left, M4 front left;
@@ -24,6 +24,11 @@ Per-motor thrust from the motor voltage, with a first-order motor lag:
 Förster 2015's PWM curve ``f(u) = 2.130295e-11 u² + 1.032633e-6 u + 5.484560e-4`` [N]
 with no voltage dependence (the plant before the firmware's motors were modelled).
 
+Wind ``w(t)`` (horizontal, world; 0 unless ``gust_peak > 0``): from ``t = gust_period`` on,
+one "1 − cosine" gust per ``gust_period`` seconds, ``w = ½ A (1 − cos 2π τ/D) (cos ψ_n,
+sin ψ_n, 0)`` for ``0 ≤ τ < D`` (``A = gust_peak``, ``D = gust_duration``, ``τ`` the time
+into the n-th gust, ``ψ_n`` uniform, seeded), 0 between gusts; it acts through the drag.
+
 Floor: the body cannot go below z = 0; while the thrust cannot lift it, it stands on
 its feet, tips about them when the motors' torque exceeds what the feet carry
 (:meth:`Quadrotor._rock_on_feet`) and slides when the thrust's horizontal part exceeds
@@ -34,7 +39,8 @@ Integration: semi-implicit Euler at 1 kHz (the on-board attitude loops run
 every second physics step, 500 Hz; the position loops every tenth, 100 Hz).
 The on-board loops see a Lighthouse-like estimate: true state plus mm-level
 white jitter and a cm-level slowly varying bias (first-order Gauss–Markov),
-seeded; the attitude and body rates they see are the true ones (a Crazyflie's
+seeded, plus a constant ``position_bias`` (a mis-surveyed base station, a wrong origin);
+the attitude and body rates they see are the true ones (a Crazyflie's
 IMU-based attitude is far better than its position). Scalars are plain floats
 for speed: one physics step takes about 7 µs.
 """
@@ -121,10 +127,16 @@ class QuadrotorParams:
     bias_std: float = 0.01  # [m] stationary std of the slowly varying bias
     bias_tau: float = 5.0  # [s] correlation time of the bias
     velocity_jitter_std: float = 0.005  # [m/s] estimated velocity noise
+    position_bias: tuple[float, float, float] = (0.0, 0.0, 0.0)  # [m, world] constant
+    gust_peak: float = 0.0  # [m/s] A, peak horizontal wind speed of a gust (0: no wind)
+    gust_period: float = 4.0  # [s] one gust per period, the first at t = gust_period
+    gust_duration: float = 2.0  # [s] D, length of one gust (≤ gust_period)
 
     def __post_init__(self) -> None:
         if self.propellers != FORSTER_PWM and self.propellers not in PROPELLERS:
             raise ValueError(f"unknown propellers {self.propellers!r}")
+        if not 0.0 < self.gust_duration <= self.gust_period:
+            raise ValueError("gust_duration must be in (0, gust_period]")
 
     @property
     def yaw_torque_per_thrust(self) -> float:
@@ -253,6 +265,8 @@ class Quadrotor:
         self.params = params or QuadrotorParams()  # also caches its constants
         self.controller = OnboardController(gains)
         self._rng = random.Random(seed)
+        self._seed = seed
+        self._gust = (-1, 0.0)  # (n, ψ_n) of the last gust drawn
         self._noise = noise
         self._step = 0
         self.t = 0.0
@@ -416,6 +430,10 @@ class Quadrotor:
                 offset[i] *= math.exp(-h / self._reset_tau)
             est_p[i] = pos[i] + bias[i] + jitter + offset[i]
             est_v[i] = vel[i] + vj
+        pb = p.position_bias
+        if pb[0] or pb[1] or pb[2]:  # (skipped at 0: the estimate stays bit-identical)
+            for i in range(3):
+                est_p[i] += pb[i]
 
     def _motor_targets(self, pwm: tuple[float, float, float, float]) -> list[float]:
         """Steady thrust [N] of each motor at its PWM ratio and the present battery voltage:
@@ -500,8 +518,13 @@ class Quadrotor:
             return
         self.on_ground = False
 
-        vx += (total * bx - kdx * vx) / m * h
-        vy += (total * by - kdy * vy) / m * h
+        if prm.gust_peak > 0.0:
+            gx, gy = self.wind(self.t)
+            vx += (total * bx - kdx * (vx - gx)) / m * h
+            vy += (total * by - kdy * (vy - gy)) / m * h
+        else:
+            vx += (total * bx - kdx * vx) / m * h
+            vy += (total * by - kdy * vy) / m * h
         vz += az * h
         v[0], v[1], v[2] = vx, vy, vz
         p = self._p
@@ -542,6 +565,20 @@ class Quadrotor:
             self._w = [0.0, 0.0, 0.0]
             self.on_ground = True
             self._level_on_floor()
+
+    def wind(self, t: float) -> tuple[float, float]:
+        """``w(t)`` [m/s, world x, y]: the gust in progress at ``t`` [s] (module docstring)."""
+        prm = self.params
+        n, tau = divmod(t, prm.gust_period)
+        if prm.gust_peak <= 0.0 or n < 1.0 or tau >= prm.gust_duration:
+            return 0.0, 0.0
+        if self._gust[0] != int(n):
+            # ψ_n from its own stream: the gusts do not change the noise the estimate draws
+            rng = random.Random(self._seed * 1_000_003 + int(n))
+            self._gust = (int(n), rng.uniform(0.0, 2.0 * math.pi))
+        psi = self._gust[1]
+        speed = 0.5 * prm.gust_peak * (1.0 - math.cos(2.0 * math.pi * tau / prm.gust_duration))
+        return speed * math.cos(psi), speed * math.sin(psi)
 
     def _slide(self, fx: float, fy: float, normal: float, h: float) -> None:
         """Horizontal motion on the floor under the thrust's horizontal part ``(fx, fy)`` [N]

@@ -71,10 +71,13 @@ class SimConfig:
     Ts: float = TS  # [s] outer loop period
     planar_params: planar_plant.PlanarParams = planar_plant.PlanarParams()
     noise_model: planar_plant.NoiseModel = planar_plant.NoiseModel()
-    latency_s: float = 0.0  # [s] input delay the controller compensates (0 = off)
+    latency_s: float | str = 0.0  # [s] input delay compensated (0 = off); "auto": plant_delay_s
     plant_delay_s: float = 0.0  # [s] the plant applies each command this much later (a link)
     mass_scale: float = 1.0  # true mass / the mass the cascade assumes (model mismatch)
     motor_tau_s: float | None = None  # [s] 3D plant's motor lag; None: the plant's default
+    thrust_scale: float = 1.0  # 3D: true thrust / the propellers' fit the cascade assumes
+    lighthouse_bias_m: float = 0.0  # [m] constant offset of the measured position, each axis
+    wind_gust_mps: float = 0.0  # [m/s] 3D: peak speed of the wind gusts (quadrotor.py)
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "controller", ControllerKind(self.controller))
@@ -169,12 +172,20 @@ class _PlanarAdapter:
         self.state = planar_plant.PlanarState.at_axis_origin()
         self.noise = cfg.noise_model if cfg.noise else None
         self.rng = rng
+        self.bias = cfg.lighthouse_bias_m
 
     def measure(self, out: NDArray[np.float64]) -> float:
         m = planar_plant.measure(self.state, noise=self.noise, rng=self.rng)
         out[0] = m[0:2]
         out[1] = m[2:4]
+        out[0, 0] += self.bias
+        out[1, 0] += self.bias
         return 0.0
+
+    def true_axes(self, out: NDArray[np.float64]) -> None:
+        m = planar_plant.measure(self.state, noise=None, rng=None)
+        out[0] = m[0:2]
+        out[1] = m[2:4]
 
     def truth(
         self,
@@ -218,7 +229,14 @@ class _SpatialAdapter:
 
         seed = int(rng.integers(0, 2**31 - 1))
         nominal = QuadrotorParams()
-        params = replace(nominal, mass=nominal.mass * cfg.mass_scale)
+        b = cfg.lighthouse_bias_m
+        params = replace(
+            nominal,
+            mass=nominal.mass * cfg.mass_scale,
+            thrust_scale=nominal.thrust_scale * cfg.thrust_scale,
+            position_bias=(b, b, b),
+            gust_peak=cfg.wind_gust_mps,
+        )
         if cfg.motor_tau_s is not None:
             params = replace(params, motor_tau=cfg.motor_tau_s)
         self.quad = Quadrotor(
@@ -237,6 +255,13 @@ class _SpatialAdapter:
         out[1] = (p[1], v[1])
         out[2] = (p[2] - Z_ORIGIN_HEIGHT, v[2])
         return float(est.rpy[2])
+
+    def true_axes(self, out: NDArray[np.float64]) -> None:
+        s = self.quad.state
+        p, v = s.position, s.velocity
+        out[0] = (p[0], v[0])
+        out[1] = (p[1], v[1])
+        out[2] = (p[2] - Z_ORIGIN_HEIGHT, v[2])
 
     def truth(self) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
         s = self.quad.state
@@ -273,6 +298,8 @@ def simulate(
     # Sample with a generous horizon first: controllers report the rows they need.
     rows_needed = cfg.options.horizon + 64  # N, N+1 (terminal) or a coarse grid
     buf = traj.sample(Ts=cfg.Ts, horizon=rows_needed)
+    # "auto": the simulated link is known exactly (the plant's command delay)
+    latency_s = cfg.plant_delay_s if cfg.latency_s == "auto" else float(cfg.latency_s)
     ctrl = make_axis_set(
         cfg.controller,
         axes,
@@ -280,7 +307,7 @@ def simulate(
         buf.states,
         parallel=cfg.parallel,
         factory=factory,
-        latency_s=cfg.latency_s,
+        latency_s=latency_s,
     )
     setup_s = time.perf_counter() - t_setup
     try:
@@ -298,6 +325,7 @@ def simulate(
         quat = np.zeros((K, 4))
         cmd = np.zeros((K, 3))
         x = np.zeros((n, 2))
+        true_state = np.zeros((K, n, 2))
         # A link delay of round(plant_delay_s / Ts) ticks: hover commands fill it at start.
         delay = round(cfg.plant_delay_s / cfg.Ts)
         pending = deque([plant.cascade([0.0] * n, 0.0)] * delay)
@@ -306,6 +334,7 @@ def simulate(
         t_wall = perf()
         for k in range(K):
             yaw = plant.measure(x)
+            plant.true_axes(true_state[k])
             p, v, q = plant.truth()
             pos[k], vel[k], quat[k] = p, v, q
             state[k] = x
@@ -358,8 +387,12 @@ def simulate(
             "parallel": cfg.parallel,
             "noise": cfg.noise,
             "seed": cfg.seed,
-            "latency_s": cfg.latency_s,
+            "latency_s": latency_s,
+            "latency_mode": "auto" if cfg.latency_s == "auto" else "set",
             "plant_delay_s": cfg.plant_delay_s,
+            # ISE of the true state (the metrics above judge the measured one, as a flight
+            # log does): what a position bias or noise costs in the world
+            "ISE_true": float(cfg.Ts * np.sum((true_state[:, :, 0] - ref[:, :, 0]) ** 2)),
             "wall_s": wall_s,
             "setup_s": setup_s,
         },

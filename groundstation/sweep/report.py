@@ -13,15 +13,53 @@ from typing import Any
 
 import pyarrow as pa
 
-FACTOR_COLUMNS = ("latency_ms", "loss", "mass_scale", "motor_tau_s", "noise")
-METRICS = ("ISE", "E", "J", "violations", "infeasible_steps")
-NOMINAL = {"latency_ms": 0.0, "loss": 0.0, "mass_scale": 1.0, "noise": False}
+FACTOR_COLUMNS = (
+    "latency_ms",
+    "loss",
+    "mass_scale",
+    "thrust_scale",
+    "motor_tau_s",
+    "lighthouse_bias_m",
+    "wind_gust_mps",
+    "battery_r_ohm",
+    "noise",
+)
+METRICS = ("ISE", "ISE_true", "E", "J", "violations", "infeasible_steps")
+NOMINAL = {
+    "latency_ms": 0.0,
+    "loss": 0.0,
+    "mass_scale": 1.0,
+    "thrust_scale": 1.0,
+    "lighthouse_bias_m": 0.0,
+    "wind_gust_mps": 0.0,
+    "battery_r_ohm": 0.12,
+    "noise": False,
+}
+COMPENSATION = {"no": "", "yes": " + comp.", "auto": " + comp. auto"}
+"""Compensation labels (table column, figure legend suffix)."""
+
+
+def _level(row: dict[str, Any], factor: str) -> Any:
+    """The row's level of ``factor``; a row from before the factor existed has its nominal."""
+    v = row.get(factor)
+    return NOMINAL.get(factor) if v is None else v
+
+
+def _value(row: dict[str, Any], metric: str) -> float:
+    v = row.get(metric)
+    return math.nan if v is None else float(v)
+
+
+def _comp(row: dict[str, Any]) -> str:
+    if not row["compensation"]:
+        return "no"
+    return "auto" if row.get("latency_auto") else "yes"
 
 
 def _varied(rows: list[dict[str, Any]]) -> list[str]:
     out = []
     for f in FACTOR_COLUMNS:
-        levels = {r[f] for r in rows if r[f] is not None}
+        levels = {_level(r, f) for r in rows if _level(r, f) is not None}
         if len(levels) > 1:
             out.append(f)
     return out
@@ -34,9 +72,9 @@ def _nominal(rows: list[dict[str, Any]], varied: list[str], keep: str) -> list[d
     for f in varied:
         if f == keep:
             continue
-        levels = sorted({r[f] for r in rows})
+        levels = sorted({_level(r, f) for r in rows})
         base[f] = NOMINAL[f] if NOMINAL.get(f) in levels else levels[0]
-    return [r for r in rows if all(r[f] == v for f, v in base.items())]
+    return [r for r in rows if all(_level(r, f) == v for f, v in base.items())]
 
 
 def _median(v: list[float]) -> float:
@@ -45,8 +83,11 @@ def _median(v: list[float]) -> float:
     return math.nan if n == 0 else (s[n // 2] if n % 2 else 0.5 * (s[n // 2 - 1] + s[n // 2]))
 
 
-def _groups(rows: list[dict[str, Any]]) -> list[tuple[str, bool]]:
-    return sorted({(r["controller"], bool(r["compensation"])) for r in rows})
+def _groups(rows: list[dict[str, Any]]) -> list[tuple[str, str]]:
+    order = list(COMPENSATION)
+    return sorted(
+        {(r["controller"], _comp(r)) for r in rows}, key=lambda g: (g[0], order.index(g[1]))
+    )
 
 
 def figures(table: pa.Table, out: Path) -> list[Path]:
@@ -60,27 +101,30 @@ def figures(table: pa.Table, out: Path) -> list[Path]:
     paths = []
     for factor in _varied(rows):
         sub = _nominal(rows, _varied(rows), factor)
-        levels = sorted({r[factor] for r in sub})
+        levels = sorted({_level(r, factor) for r in sub})
         for metric in METRICS:
+            if all(math.isnan(_value(r, metric)) for r in sub):
+                continue  # ISE_true: only the simulations know the true state
             fig, ax = plt.subplots(figsize=(5.0, 3.4), dpi=120)
             for ctrl, comp in _groups(sub):
                 med, lo, hi = [], [], []
                 for lv in levels:
                     v = [
-                        float(r[metric])
+                        _value(r, metric)
                         for r in sub
-                        if r[factor] == lv and r["controller"] == ctrl and r["compensation"] == comp
+                        if _level(r, factor) == lv and r["controller"] == ctrl and _comp(r) == comp
                     ]
                     med.append(_median(v))
                     lo.append(min(v) if v else math.nan)
                     hi.append(max(v) if v else math.nan)
                 x = [float(lv) for lv in levels]
-                label = f"{ctrl}{' + comp.' if comp else ''}"
-                line = ax.plot(x, med, marker="o", ls="--" if comp else "-", label=label)[0]
+                label = f"{ctrl}{COMPENSATION[comp]}"
+                ls = {"no": "-", "yes": "--", "auto": ":"}[comp]
+                line = ax.plot(x, med, marker="o", ls=ls, label=label)[0]
                 ax.fill_between(x, lo, hi, color=line.get_color(), alpha=0.15, lw=0)
             ax.set_xlabel(factor)
             ax.set_ylabel(metric)
-            vals = [float(r[metric]) for r in sub]
+            vals = [_value(r, metric) for r in sub if not math.isnan(_value(r, metric))]
             if metric in ("ISE", "E", "J") and min(vals) > 0 and max(vals) > 10 * min(vals):
                 ax.set_yscale("log")
             ax.grid(True, alpha=0.3)
@@ -116,7 +160,7 @@ def markdown(table: pa.Table, *, title: str, command: str, figs: list[Path]) -> 
     varied = _varied(ok)
     for factor in varied:
         sub = _nominal(ok, varied, factor)
-        levels = sorted({r[factor] for r in sub})
+        levels = sorted({_level(r, factor) for r in sub})
         lines += [
             f"## ISE vs {factor}",
             "",
@@ -132,7 +176,9 @@ def markdown(table: pa.Table, *, title: str, command: str, figs: list[Path]) -> 
                 [
                     r["ISE"]
                     for r in sub
-                    if r["controller"] == ctrl and not r["compensation"] and r[factor] == levels[0]
+                    if r["controller"] == ctrl
+                    and _comp(r) == "no"
+                    and _level(r, factor) == levels[0]
                 ]
             )
             cells = []
@@ -140,13 +186,13 @@ def markdown(table: pa.Table, *, title: str, command: str, figs: list[Path]) -> 
                 sel = [
                     r
                     for r in sub
-                    if r["controller"] == ctrl and r["compensation"] == comp and r[factor] == lv
+                    if r["controller"] == ctrl and _comp(r) == comp and _level(r, factor) == lv
                 ]
                 med = _median([r["ISE"] for r in sel])
                 nv = sum(1 for r in sel if r["violations"] > 0)
                 ratio = f" ({med / base:.2f}×)" if base == base and base > 0 else ""
                 cells.append(f"{_fmt(med)}{ratio}" + (f" v{nv}" if nv else ""))
-            lines.append(f"| {ctrl} | {'yes' if comp else 'no'} | " + " | ".join(cells) + " |")
+            lines.append(f"| {ctrl} | {comp} | " + " | ".join(cells) + " |")
         lines.append("")
     if failed:
         lines += [
@@ -156,7 +202,7 @@ def markdown(table: pa.Table, *, title: str, command: str, figs: list[Path]) -> 
             "|---|---|---|---|",
         ]
         for r in failed[:50]:
-            fac = ", ".join(f"{f}={r[f]}" for f in varied)
+            fac = ", ".join(f"{f}={_level(r, f)}" for f in varied)
             lines.append(f"| {r['run_id']} | {r['controller']} | {fac} | {r['error'][:120]} |")
         lines.append("")
     if ok:

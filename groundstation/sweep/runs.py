@@ -44,17 +44,42 @@ class Run:
     compensation: bool
     mission: str  # mock: the mission file as the sweep file names it ("" otherwise)
     mission_toml: str = field(default="", repr=False)  # its text: workers need no shared disk
+    thrust_scale: float = 1.0  # [-] true thrust / the fit's
+    lighthouse_bias_m: float = 0.0  # [m] measured position offset, every axis
+    wind_gust_mps: float = 0.0  # [m/s] peak gust speed
+    battery_r_ohm: float = 0.12  # [Ω] mock battery's internal resistance
+    latency_auto: bool = False  # compensation with the delay estimated ("auto")
 
     @property
     def run_id(self) -> str:
-        """16 hex digits of SHA-256 over the run's parameters (stable across sweeps)."""
-        text = json.dumps(asdict(self), sort_keys=True)
+        """16 hex digits of SHA-256 over the run's parameters (stable across sweeps).
+
+        The factors added after the first sweeps (ADDED) enter only away from their
+        nominal level, so a run that existed before has the id it had."""
+        params = {k: v for k, v in asdict(self).items() if not (k in ADDED and v == ADDED[k])}
+        text = json.dumps(params, sort_keys=True)
         return hashlib.sha256(text.encode()).hexdigest()[:16]
 
     @property
-    def latency_s(self) -> float:
-        """[s] the compensated delay: the loop's, ``2 · latency_ms`` (pose down, setpoint up)."""
+    def latency_s(self) -> float | str:
+        """[s] the compensated delay: the loop's, ``2 · latency_ms`` (pose down, setpoint
+        up); ``"auto"``: estimated by the run (sim: the plant's delay; mock: from the link)."""
+        if self.latency_auto:
+            return "auto"
         return 2.0 * self.latency_ms / 1000.0 if self.compensation else 0.0
+
+
+NOMINAL_URI = {"mass_scale": 1.0, "thrust_scale": 1.0, "wind_gust_mps": 0.0, "battery_r_ohm": 0.12}
+"""The mock URI's defaults of the plant factors (left out of the URI at these levels)."""
+
+ADDED: dict[str, Any] = {
+    "thrust_scale": 1.0,
+    "lighthouse_bias_m": 0.0,
+    "wind_gust_mps": 0.0,
+    "battery_r_ohm": 0.12,
+    "latency_auto": False,
+}
+"""Run fields added after the first sweeps, with their nominal level."""
 
 
 def expand(spec: SweepSpec, mission: Path | None = None) -> list[Run]:
@@ -64,11 +89,28 @@ def expand(spec: SweepSpec, mission: Path | None = None) -> list[Run]:
     mission_toml = mission.read_text(encoding="utf-8") if mission is not None else ""
     taus: list[float | None] = list(f.motor_tau_s) or [None]
     runs = []
-    for ctrl, lat, loss, mass, tau, noise, comp, seed in itertools.product(
+    for (
+        ctrl,
+        lat,
+        loss,
+        mass,
+        thrust,
+        bias,
+        gust,
+        r_bat,
+        tau,
+        noise,
+        comp,
+        seed,
+    ) in itertools.product(
         spec.controllers,
         f.latency_ms,
         f.loss,
         f.mass_scale,
+        f.thrust_scale,
+        f.lighthouse_bias_m,
+        f.wind_gust_mps,
+        f.battery_r_ohm,
         taus,
         f.noise,
         f.compensation,
@@ -87,9 +129,14 @@ def expand(spec: SweepSpec, mission: Path | None = None) -> list[Run]:
                 mass_scale=float(mass),
                 motor_tau_s=tau,
                 noise=bool(noise),
-                compensation=bool(comp),
+                compensation=comp is not False,
                 mission=spec.mission or "",
                 mission_toml=mission_toml,
+                thrust_scale=float(thrust),
+                lighthouse_bias_m=float(bias),
+                wind_gust_mps=float(gust),
+                battery_r_ohm=float(r_bat),
+                latency_auto=comp == "auto",
             )
         )
     return runs
@@ -125,8 +172,16 @@ def execute(run: Run) -> dict[str, Any]:
     axes = ("y", "z") if run.plant == "planar" else ("x", "y", "z")
     from groundstation.control.model import Axis
 
+    # the delay compensated: the run's, or what "auto" estimated (NaN: the run failed first)
+    latency = run.latency_s
+    if run.latency_auto:
+        latency = float((metrics or {}).get("latency_s", math.nan))
     design = design_metadata(
-        run.controller, tuple(Axis(a) for a in axes), ControllerOptions(), latency_s=run.latency_s
+        run.controller,
+        tuple(Axis(a) for a in axes),
+        ControllerOptions(),
+        latency_s=latency,
+        latency_auto=run.latency_auto,
     )
     m = metrics or {}
     comp = m.get("compute", {})
@@ -137,13 +192,14 @@ def execute(run: Run) -> dict[str, Any]:
         ISE=float(m.get("ISE", math.nan)),
         E=float(m.get("E", math.nan)),
         J=float(m.get("J", math.nan)),
+        ISE_true=float(m.get("ISE_true", math.nan)),
         violations=int(m.get("constraint_violations", -1)),
         infeasible_steps=int(m.get("infeasible_steps", -1)),
         steps=int(m.get("steps", 0)),
         compute_mean_s=float(comp.get("mean_ms", math.nan)) / 1e3,
         compute_max_s=float(comp.get("max_ms", math.nan)) / 1e3,
         wall_s=wall,
-        latency_s=run.latency_s,
+        latency_s=float(latency),
         design_hash=design["design_hash"],
         **provenance(),
     )
@@ -167,8 +223,17 @@ def _simulate(run: Run) -> dict[str, Any]:
         latency_s=run.latency_s,
         mass_scale=run.mass_scale,
         motor_tau_s=run.motor_tau_s,
+        thrust_scale=run.thrust_scale,
+        lighthouse_bias_m=run.lighthouse_bias_m,
+        wind_gust_mps=run.wind_gust_mps,
     )
-    return simulate(cfg).metrics.to_json()
+    metrics = simulate(cfg).metrics
+    extra = metrics.extra
+    return {
+        **metrics.to_json(),
+        "ISE_true": extra["ISE_true"],
+        "latency_s": extra["latency_s"],
+    }
 
 
 def _toml(table: dict[str, Any], prefix: str = "") -> str:
@@ -197,10 +262,20 @@ def _fly(run: Run) -> dict[str, Any]:
     ctrl.setdefault("options", {})["latency_s"] = run.latency_s
     data.setdefault("trajectory", {})["duration_s"] = run.duration_s
     uri = f"mock://0?lockstep=1&latency_ms={run.latency_ms:g}&loss={run.loss:g}&seed={run.seed}"
+    for name in ("mass_scale", "thrust_scale", "wind_gust_mps", "battery_r_ohm"):
+        value = getattr(run, name)
+        if value != NOMINAL_URI[name]:
+            uri += f"&{name}={value:g}"
     with tempfile.TemporaryDirectory(prefix="sweep-") as tmp:
         mission = Path(tmp) / "mission.toml"
         mission.write_text(_toml(data), encoding="utf-8")
-        setup = prepare_flight(mission, [uri], log_path=Path(tmp) / "flight.mcap")
-        run = fly_mission(setup)
-        run.raise_for_outcome()
-        return run.document
+        log = Path(tmp) / "flight.mcap"
+        setup = prepare_flight(mission, [uri], log_path=log)
+        run_ = fly_mission(setup)
+        run_.raise_for_outcome()
+        metrics: dict[str, Any] = dict(run_.document)
+        if run.latency_auto:
+            from groundstation.flightlog.reader import read_flight_log
+
+            metrics["latency_s"] = float(read_flight_log(log).metadata["latency"]["latency_s"])
+        return metrics

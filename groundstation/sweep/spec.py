@@ -21,19 +21,22 @@ MAX_RUNS = 100_000
 PLANT_FACTORS: dict[str, tuple[str, ...]] = {
     "latency_ms": ("planar", "3d", "mock"),
     "loss": ("mock",),
-    "mass_scale": ("planar", "3d"),
+    "mass_scale": ("planar", "3d", "mock"),
+    "thrust_scale": ("3d", "mock"),
     "motor_tau_s": ("3d",),
     "noise": ("planar", "3d"),
+    "lighthouse_bias_m": ("planar", "3d"),
+    "wind_gust_mps": ("3d", "mock"),
+    "battery_r_ohm": ("mock",),
 }
-"""Which plant can vary which factor."""
+"""Which plant can vary which factor (docs/sweeps.md#sweep-file)."""
 
-NOT_SUPPORTED = {
-    "lighthouse_bias": "the simulated Lighthouse bias is not a plant option yet",
-    "thrust_scale": "a thrust-curve mismatch is not a plant option yet",
-    "wind_gust": "no simulator models wind yet",
-    "battery_sag": "the simulated battery voltage is fixed after boot (mock vbat)",
+RENAMED = {
+    "lighthouse_bias": "lighthouse_bias_m",
+    "wind_gust": "wind_gust_mps",
+    "battery_sag": "battery_r_ohm",
 }
-"""Factors of the issue the simulators do not support yet (refused, exit 2)."""
+"""The issue's names of factors and the sweep file's (with their unit)."""
 
 
 def _levels(item: Any, lo: float, hi: float) -> Any:
@@ -59,7 +62,23 @@ class Factors(_Table):
         default=[0.0], description="mock: probability a streaming packet is lost"
     )
     mass_scale: _levels(float, 0.5, 2.0) = Field(  # type: ignore[valid-type]
-        default=[1.0], description="planar/3d: true mass / the mass the cascade assumes"
+        default=[1.0],
+        description="true mass / the mass the cascade assumes (mock: URI mass_scale)",
+    )
+    thrust_scale: _levels(float, 0.5, 1.5) = Field(  # type: ignore[valid-type]
+        default=[1.0],
+        description="3d/mock: true thrust / the propellers' fit the thrust map assumes",
+    )
+    lighthouse_bias_m: _levels(float, -0.5, 0.5) = Field(  # type: ignore[valid-type]
+        default=[0.0],
+        description="planar/3d: [m] constant offset of the measured position on every axis",
+    )
+    wind_gust_mps: _levels(float, 0.0, 20.0) = Field(  # type: ignore[valid-type]
+        default=[0.0], description="3d/mock: [m/s] peak speed of the wind gusts"
+    )
+    battery_r_ohm: _levels(float, 0.0, 2.0) = Field(  # type: ignore[valid-type]
+        default=[0.12],
+        description="mock: [ohm] the battery's internal resistance (its sag under load)",
     )
     motor_tau_s: list[Annotated[float, Field(strict=True, gt=0.0, le=0.5)]] = Field(
         default=[], max_length=100, description="3d: first-order motor lag [s]; [] = default"
@@ -67,12 +86,12 @@ class Factors(_Table):
     noise: list[bool] = Field(
         default=[False], min_length=1, max_length=2, description="planar/3d: pose noise"
     )
-    compensation: list[bool] = Field(
+    compensation: list[Annotated[bool, Field(strict=True)] | Literal["auto"]] = Field(
         default=[False],
         min_length=1,
-        max_length=2,
+        max_length=3,
         description="controller.options.latency_s = the link's loop delay (2·latency_ms) when "
-        "true, 0 when false",
+        'true, 0 when false, "auto" (estimated from the link, docs/sweeps.md)',
     )
 
 
@@ -111,9 +130,9 @@ class SweepSpec(_Table):
         if isinstance(data, dict):
             f = data.get("factors")
             if isinstance(f, dict):
-                for key, why in NOT_SUPPORTED.items():
-                    if key in f:
-                        raise ValueError(f"factors.{key} is not supported yet: {why}; remove it")
+                for old, new in RENAMED.items():
+                    if old in f:
+                        raise ValueError(f"factors.{old} is called factors.{new} (with its unit)")
         return data
 
     @model_validator(mode="after")
@@ -135,7 +154,17 @@ class SweepSpec(_Table):
     def n_runs(self) -> int:
         f = self.factors
         n = len(self.controllers) * len(self.seeds)
-        for levels in (f.latency_ms, f.loss, f.mass_scale, f.noise, f.compensation):
+        for levels in (
+            f.latency_ms,
+            f.loss,
+            f.mass_scale,
+            f.thrust_scale,
+            f.lighthouse_bias_m,
+            f.wind_gust_mps,
+            f.battery_r_ohm,
+            f.noise,
+            f.compensation,
+        ):
             n *= len(levels)
         return n * max(1, len(f.motor_tau_s))
 

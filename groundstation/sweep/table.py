@@ -22,7 +22,9 @@ def combine(out: Path, runs: list[Run]) -> pa.Table:
         for r in sorted(runs, key=lambda r: r.run_id)
         if row_path(out, r).is_file()
     ]
-    table = pa.Table.from_pylist(rows)
+    # rows written before a column existed get it as null (pyarrow takes the first row's keys)
+    keys = list(dict.fromkeys(k for row in rows for k in row))
+    table = pa.Table.from_pylist([{k: row.get(k) for k in keys} for row in rows])
     tmp = out / f".{TABLE}.tmp"
     pq.write_table(table, tmp)
     tmp.replace(out / TABLE)
