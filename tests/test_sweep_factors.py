@@ -143,10 +143,14 @@ def test_lighthouse_bias_is_invisible_to_the_measured_ise_but_not_to_the_true_on
 
 
 def test_thrust_mismatch_acts_on_the_3d_plant() -> None:
-    traj = named_trajectory("hover", omega=0.6, duration=4.0, model="3d")
-    nominal = simulate(SimConfig(ControllerKind.EIC, "3d", traj)).metrics
-    weak = simulate(SimConfig(ControllerKind.EIC, "3d", traj, thrust_scale=0.85)).metrics
-    assert weak.ISE > 2.0 * nominal.ISE
+    """True thrust s times the map's: in steady hover the z controller's acceleration makes
+    up the difference, u_z = g (1/s - 1), and the vehicle hangs below (s < 1) or above."""
+    traj = named_trajectory("hover", omega=0.6, duration=6.0, model="3d")
+    for s, side in ((0.85, -1.0), (1.15, 1.0)):
+        r = simulate(SimConfig(ControllerKind.EIC, "3d", traj, thrust_scale=s))
+        u_z = float(r.u[-100:, 2].mean())  # the last second
+        assert u_z == pytest.approx(9.81 * (1.0 / s - 1.0), rel=0.02)
+        assert side * float((r.state[-100:, 2, 0] - r.reference[-100:, 2, 0]).mean()) > 0.03
 
 
 def test_sim_auto_latency_is_the_plant_delay() -> None:
@@ -200,3 +204,21 @@ def test_design_hash_names_auto_and_the_value_used() -> None:
     assert len({h(), numeric, pending, used, other}) == 5
     meta = design_metadata(ControllerKind.EIC, axes, opts, latency_s=0.04, latency_auto=True)
     assert meta["latency_s"] == "0.04" and meta["latency_mode"] == "auto"
+
+
+def test_auto_latency_on_the_lockstep_mock_finds_the_loop_delay(tmp_path: Path) -> None:
+    """``mock://0?lockstep=1&latency_ms=20`` delays the pose 20 ms down and the setpoint
+    20 ms up: "auto" measures the 40 ms loop delay from the log's firmware timestamps and
+    flies exactly as the numeric setting of that delay (the same number of ticks)."""
+    from groundstation.sweep.runs import execute
+
+    spec, m = load_sweep(
+        _sweep(tmp_path, "mock", "latency_ms = [20]\ncompensation = [true, 'auto']")
+    )
+    known, auto = sorted(expand(spec, m), key=lambda r: r.latency_auto)
+    rows = [execute(r) for r in (known, auto)]
+    assert all(r["status"] == "ok" for r in rows), [r["error"] for r in rows]
+    assert rows[0]["latency_s"] == pytest.approx(0.04)
+    assert rows[1]["latency_s"] == pytest.approx(0.04, abs=0.001)
+    assert rows[1]["ISE"] == rows[0]["ISE"] and rows[1]["violations"] == 0
+    assert rows[1]["design_hash"] != rows[0]["design_hash"]

@@ -102,3 +102,14 @@ def estimate_link_delay(timing: LinkTiming) -> LinkDelayEstimate:
         f"(clock offset {'known' if timing.clock_offset_s is not None else 'unknown'}) and no "
         "cflib round trip; give the delay in seconds, e.g. latency_s = 0.04"
     )
+
+
+def auto_latency(timing: LinkTiming | None) -> LinkDelayEstimate:
+    """The estimate from a driver's ``link_timing()``; LinkDelayError naming the fix when the
+    link measured nothing."""
+    if timing is None:
+        raise LinkDelayError(
+            "latency_s = 'auto' cannot be estimated: this link measures no timestamps or round "
+            "trip; give the delay in seconds, e.g. latency_s = 0.04"
+        )
+    return estimate_link_delay(timing)

@@ -272,6 +272,33 @@ def flight_metadata(setup: FlightSetup, *, parallel: bool) -> dict[str, str]:
     }
 
 
+def _auto_latency(
+    driver: Any, setup: FlightSetup, writer: Any, notify: Callable[[str], None] | None
+) -> float:
+    """``latency_s = "auto"``: the link's loop delay (groundstation.flight.link_delay), in
+    the log's ``latency`` record with the design hash of the value used."""
+    from groundstation.flight.design_hash import design_metadata
+    from groundstation.flight.link_delay import LinkDelayError, auto_latency
+    from groundstation.flight.loop import controlled_axes
+
+    m = setup.mission
+    try:
+        est = auto_latency(driver.link_timing())
+    except LinkDelayError as exc:
+        raise FlightError(str(exc)) from None
+    design = design_metadata(
+        m.controller.kind,
+        controlled_axes(m.command_mode),
+        m.controller.options,
+        latency_s=est.latency_s,
+        latency_auto=True,
+    )
+    writer.add_metadata("latency", {**est.metadata(), "design_hash": design["design_hash"]})
+    if notify is not None:
+        notify(est.describe())
+    return est.latency_s
+
+
 @contextlib.contextmanager
 def _no_panel() -> Iterator[None]:
     yield None
@@ -348,6 +375,11 @@ def fly_mission(
             raise
 
     def make_runner(buffers: dict) -> Any:
+        # after the preflight: the link has carried poses (latency_s = "auto" measures them)
+        latency = m.controller.latency_s
+        if latency == "auto":
+            latency = _auto_latency(driver, setup, writer, notify)
+
         def build() -> Any:
             return make_axis_set(
                 m.controller.kind,
@@ -355,7 +387,7 @@ def fly_mission(
                 opts,
                 buffers,
                 parallel=parallel,
-                latency_s=m.controller.latency_s,
+                latency_s=float(latency),
             )
 
         # Serial designs run beside this thread, so that Ctrl-C or SIGTERM ends them at once
