@@ -8,6 +8,7 @@ wrappers around the real driver and controllers.
 from __future__ import annotations
 
 import dataclasses
+import gc
 import io
 import math
 from pathlib import Path
@@ -385,3 +386,42 @@ def test_a_pause_before_the_first_tick_is_not_a_stale_pose():
     result = _fly(HOVER, driver_wrap=lambda d: BacklogAtTakeoff(d, age, reads=3))
     assert result.failsafe is None and result.completed
     assert result.records[0].phase == "takeoff"
+
+
+class ArmSpy(WrappedDriver):
+    """Knows whether the vehicle is armed (from arm() to disarm())."""
+
+    armed = False
+
+    def arm(self):
+        self.inner.arm()
+        self.armed = True
+
+    def disarm(self):
+        self.armed = False
+        self.inner.disarm()
+
+
+def test_no_full_garbage_collection_from_arming_to_disarming():
+    """The stop-the-world collection (it stops cflib's receive threads too) runs before the
+    arm, never while armed, where it would age the pose or stall a tick."""
+    seen: list[tuple[int, bool]] = []
+    spies: list[ArmSpy] = []
+
+    def wrap(d):
+        spies.append(ArmSpy(d))
+        return spies[0]
+
+    def record(phase, info):
+        if phase == "start" and spies:
+            seen.append((info["generation"], spies[0].armed))
+
+    gc.callbacks.append(record)
+    try:
+        result = _fly(HOVER, driver_wrap=wrap)
+    finally:
+        gc.callbacks.remove(record)
+    assert result.completed
+    assert (2, False) in seen  # the one before arming
+    assert (2, True) not in seen
+    assert (1, True) in seen  # the young generations are still collected in flight

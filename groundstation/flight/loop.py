@@ -380,14 +380,13 @@ class FlightLoop:
         The cyclic garbage collector is paused for the flight: a full collection
         over everything a flight keeps (records, TOCs, designs) was measured to
         stall one controller step by 63 ms. Objects alive at take-off are frozen
-        (never scanned again) and the young generations are collected every
-        ``GC_EVERY`` ticks, right after the command went out.
-
-        That one full collection before take-off holds the interpreter lock, so
-        cflib's receive threads stop too (measured: 0.14 s on a loaded machine over
-        UDP, the pose samples queued in the socket meanwhile); the first tick
-        therefore waits until the backlog is read and a fresh pose is in
-        (:meth:`_await_fresh_pose`) instead of seeing that pause as a stale pose.
+        (never scanned again; freezing is a list splice, no scan) and the young
+        generations are collected every ``GC_EVERY`` ticks, right after the command
+        went out. The flight's one full collection is :func:`run_mission`'s, before
+        arming: it holds the interpreter lock, so cflib's receive threads stop with
+        it (0.14 s measured on a loaded machine over UDP), which inside the take-off
+        made the pose look stale. The first tick still waits until a fresh pose is
+        in (:meth:`_await_fresh_pose`), whatever delayed it.
         """
         if state is None:
             state = replace(initial_state(self.mission, self.Ts), mode=Mode.TAKEOFF)
@@ -397,7 +396,6 @@ class FlightLoop:
         if refused is not None:
             self._event("warning", refused)
         enabled = gc.isenabled()
-        gc.collect()
         gc.freeze()
         gc.disable()
         try:
@@ -742,6 +740,10 @@ def run_mission(
             interrupted("while the controllers were designed")
         if interrupt.is_set():
             interrupted("before arming")
+        # The flight's one full garbage collection (designs leave cycles), here where no
+        # deadline and no pose age is judged: it holds the interpreter lock, cflib's
+        # receive threads included (FlightLoop.run freezes what survives, unscanned).
+        gc.collect()
         enter(Mode.ARM)
         driver.arm()
         armed = True
