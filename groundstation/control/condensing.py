@@ -168,6 +168,23 @@ def condense(problem: StageProblem, hessian: NDArray[np.float64] | None = None) 
     return Condensed(Phi=Phi, Gamma=Gamma, H=H, Fx=Fx, Fr=Fr.reshape(n, -1))
 
 
+def reach_half_widths(problem: StageProblem) -> NDArray[np.float64]:
+    """``u_max ‖Γ_x,r‖₁`` for every state row r of x_1 … x_S (stacked as ``state_rows``): (2S,).
+
+    Over all moves with ``|m_j| ≤ u_max`` row r of ``Γ_x m`` spans exactly
+    ``[-u_max ‖Γ_x,r‖₁, u_max ‖Γ_x,r‖₁]``; the predicted state row with no input, ``Φ x_0``,
+    plus this interval is everything the input box can reach (the state box ignored).
+    O(S n_m) by the recursion of ``condense`` (no Hessian).
+    """
+    S, n = problem.stages, problem.moves
+    widths = np.empty((S, 2))
+    G = np.zeros((2, n))
+    for i in range(S):
+        G = problem.A[i] @ G + problem.B[i] @ problem.blocking[i : i + 1]
+        widths[i] = np.abs(G).sum(axis=1)
+    return problem.u_max * widths.reshape(-1)
+
+
 StateDelta = Callable[[NDArray[np.float64]], NDArray[np.float64]]
 """``δ ↦ Γ_x δ``: the change of the predicted states x_1 … x_S (stacked) caused by δ."""
 

@@ -41,7 +41,7 @@ moved u_0 by 1e-2 when the active set changed; 1e-9 did not."""
 
 _DAQP_ACTIVE = 1  # daqp constraint-state bits (the ``sense`` array)
 _DAQP_LOWER = 2
-_DAQP_EXIT_INFEASIBLE = -1  # daqp exit flags (daqp's constants.h)
+DAQP_EXIT_INFEASIBLE = -1  # daqp exit flags (daqp's constants.h)
 _DAQP_EXIT_ITERLIMIT = -4
 
 RELAXED_PRIMAL_TOL = 1e-6
@@ -331,7 +331,7 @@ class BoxQpSolver:
         self._cold_next[1] = False
         delta, _, flag, info = self._full.solve()
         used = int(info["iterations"])
-        if flag < 0 and flag not in (_DAQP_EXIT_INFEASIBLE, _DAQP_EXIT_ITERLIMIT):
+        if flag < 0 and flag not in (DAQP_EXIT_INFEASIBLE, _DAQP_EXIT_ITERLIMIT):
             # A stale working set can be singular or cycle: one cold retry, within the cap.
             left = limits.retry_cap(iterations, used) if bounded else ITERATION_LIMIT
             if left >= 1:
@@ -342,7 +342,7 @@ class BoxQpSolver:
             else:
                 flag = _DAQP_EXIT_ITERLIMIT
         relaxed = False
-        if flag == _DAQP_EXIT_INFEASIBLE:
+        if flag == DAQP_EXIT_INFEASIBLE:
             # A working set that certified infeasibility is no warm start for anything.
             self._cold_next[1] = True
             left = limits.retry_cap(iterations, used) if bounded else ITERATION_LIMIT
@@ -370,7 +370,7 @@ class BoxQpSolver:
         if flag >= 1:
             outcome = QpOutcome.OPTIMAL
         else:
-            outcome = QpOutcome.INFEASIBLE if flag == _DAQP_EXIT_INFEASIBLE else QpOutcome.FAILED
+            outcome = QpOutcome.INFEASIBLE if flag == DAQP_EXIT_INFEASIBLE else QpOutcome.FAILED
             self._cold_next[1] = True
         return QpResult(
             np.asarray(delta),

@@ -18,14 +18,27 @@ import numpy as np
 from numpy.typing import NDArray
 
 from groundstation.control import design_cache
-from groundstation.control.condensing import Condensed, StageProblem, StateDelta, condense
+from groundstation.control.condensing import (
+    Condensed,
+    StageProblem,
+    StateDelta,
+    condense,
+    reach_half_widths,
+)
 from groundstation.control.controller import (
     ControllerKind,
     ControllerOptions,
     ControlOutput,
     ControlStatus,
 )
-from groundstation.control.daqp_solver import ITERATION_LIMIT, BoxQpSolver, QpResult, StepLimits
+from groundstation.control.daqp_solver import (
+    DAQP_EXIT_INFEASIBLE,
+    ITERATION_LIMIT,
+    RELAXED_PRIMAL_TOL,
+    BoxQpSolver,
+    QpResult,
+    StepLimits,
+)
 from groundstation.control.diagnostics import QpDiagnostics, QpFallback, QpOutcome, QpStage
 from groundstation.core.errors import DesignError, UserInputError
 
@@ -125,7 +138,10 @@ class ExactBoxMpc:
     """An exact MPC step for a ``StageProblem``: unconstrained optimum, then ``BoxQpSolver``.
 
     ``u_0 = (T m)_0``, clipped to the input box (it is inside up to daqp's 1e-9 tolerance);
-    on an infeasible or failed QP the unconstrained ``u_0`` saturated to the box.
+    on an infeasible or failed QP the unconstrained ``u_0`` saturated to the box. Before the
+    solver, the reachability bound (``condensing.reach_half_widths``) certifies the plainly
+    infeasible steps: a row of ``Φ x_0`` outside the state box by more than the input box can
+    move it (stage FULL, 0 iterations, outcome INFEASIBLE, as daqp would end).
 
     **Limits.** ``limits`` (``step_limits``: fixed caps from the budget and the problem's
     size) bound the daqp iterations of a step. A step that reaches its cap has status
@@ -161,6 +177,7 @@ class ExactBoxMpc:
         self._state_delta = state_delta
         S = problem.stages
         self._x_hi = np.tile(problem.x_max, S)  # (2S,)
+        self._reach = reach_half_widths(problem)  # (2S,) what the input box can move each row
         self._u_max = problem.u_max
         idx = problem.sample_index
         contiguous = bool(np.array_equal(idx, np.arange(idx.shape[0])))
@@ -202,6 +219,25 @@ class ExactBoxMpc:
         if np.max(np.abs(m)) <= umax and np.all(Xs <= self._x_hi) and np.all(Xs >= -self._x_hi):
             self._qp_last_step = False
             return m, X, None
+        # A state outside the box that no admissible input brings back in time (a vehicle on
+        # the floor whose estimate reads below it): some row of Φ x_0 is farther outside than
+        # the input box can reach, so the QP is infeasible. Said without a solve, which would
+        # spend its iterations on all 2S state rows to find the same.
+        free = Xs - self._state_delta(m)  # Φ x_0: the predicted states with no input
+        reach = self._reach
+        tol = RELAXED_PRIMAL_TOL  # the most the solver's own retry accepts
+        if np.any(free - reach > self._x_hi + tol) or np.any(free + reach < -self._x_hi - tol):
+            self._qp_last_step = False
+            infeasible = QpResult(
+                np.zeros_like(m),
+                QpOutcome.INFEASIBLE,
+                QpStage.FULL,
+                0,
+                DAQP_EXIT_INFEASIBLE,
+                None,
+                self._solver.limits.total_cap(),
+            )
+            return m, X, infeasible
         # daqp's working sets are a good start if the last step solved nearly this problem:
         # its m* shifted by a step is close to this one (the receding horizon). Otherwise
         # (a jump of the reference, unrelated problems one after another) they are stale.

@@ -15,7 +15,10 @@ Fast exact path (``exact_mpc.ExactBoxMpc``): the unconstrained optimum by an O(N
 tracking sweep (``horizon_tracker``); if it is feasible it is the answer (most steps of a
 tracking run); else the input-box relaxation with daqp, accepted if its plan meets the state
 box; else the full condensed QP with daqp (``daqp_solver``). Infeasible QP → status
-INFEASIBLE and the unconstrained ``u_0`` (≈ the preview LQR's) saturated to the input box.
+INFEASIBLE and the unconstrained ``u_0`` (≈ the preview LQR's) saturated to the input box;
+a current state that no admissible input brings back into the box in time (a row of
+``Φ x_0`` outside it by more than the input box can move it) is found infeasible before any
+solve.
 
 Per-step limits (``options.qp_budget_s``, default 10 ms per axis step; ``qp_iteration_limit``):
 the daqp iterations of a step are capped (``daqp_solver.StepLimits``, fixed caps from the

@@ -144,14 +144,29 @@ def build_plan(
     )
 
 
+def touchdown_height(mission: Mission) -> float:
+    """[m] Where the landing's descent ends: half the cutoff height, ``h_c / 2``.
+
+    Below ``h_c`` on the reference (and near it in the pose) the motors stop, so the
+    descent need not reach the floor. Ending it on the floor would put the reference on
+    the lower edge of the z axis's state box (height 0, ``groundstation.control.model``):
+    the MPC's unconstrained plan then dips below the floor by its tracking overshoot
+    (mm to about 2 cm, growing with the descent speed) and every preview window that
+    sees the touchdown needs the full state-constrained QP. Half the cutoff keeps the
+    plan inside the box; ``h_c = 0`` still lands on the floor.
+    """
+    return 0.5 * mission.landing.cutoff_height_m
+
+
 def landing_segments(
     mission: Mission, p_from: NDArray[np.float64], Ts: float = TS, hold_s: float | None = None
 ) -> list[tuple[Phase, NDArray[np.float64], NDArray[np.float64]]]:
     """Land from p_from: back inside the geofence if needed, hold, descend to the floor.
 
     The horizontal target is p_from clamped into the geofence shrunk by its
-    margin (a breach lands inside); the descent ends at z = 0 at the
-    mission's descent speed.
+    margin (a breach lands inside); the descent, at the mission's descent speed, ends at
+    :func:`touchdown_height` (the motors stop when the reference has passed the cutoff
+    height and the vehicle is near it).
     """
     fence = mission.geofence
     m = mission.failsafe.geofence_margin_m
@@ -165,10 +180,11 @@ def landing_segments(
     p, v = _hold(target, mission.landing.hold_s if hold_s is None else hold_s, Ts)
     segs.append((Phase.LAND, p, v))
     floor = target.copy()
-    floor[2] = 0.0
-    p, v = min_jerk(target, floor, _duration(float(target[2]), mission.landing.descent_speed), Ts)
+    floor[2] = touchdown_height(mission)
+    descent = float(target[2] - floor[2])
+    p, v = min_jerk(target, floor, _duration(descent, mission.landing.descent_speed), Ts)
     segs.append((Phase.LAND, p, v))
-    # A short settle on the floor reference before the motors are stopped.
+    # A short settle on the final reference before the motors are stopped.
     p, v = _hold(floor, 0.5, Ts)
     segs.append((Phase.LAND, p, v))
     return segs
