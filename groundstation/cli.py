@@ -14,6 +14,7 @@ from groundstation.commands.bench import bench_app
 from groundstation.commands.bench_fidelity import bench_fidelity_command
 from groundstation.commands.bench_paper import bench_paper_command
 from groundstation.commands.bench_speed import bench_speed_command
+from groundstation.commands.bench_swarm import bench_swarm_command
 from groundstation.commands.bench_sweep import bench_sweep_command
 from groundstation.commands.design import design_command
 from groundstation.commands.fly import fly_command
@@ -59,6 +60,7 @@ bench_app.command("paper")(bench_paper_command)
 bench_app.command("speed")(bench_speed_command)
 bench_app.command("fidelity")(bench_fidelity_command)
 bench_app.command("sweep")(bench_sweep_command)
+bench_app.command("swarm")(bench_swarm_command)
 app.add_typer(bench_app, name="bench")
 app.add_typer(missions_app, name="missions")
 app.command("fly")(fly_command)

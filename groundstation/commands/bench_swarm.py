@@ -1,0 +1,147 @@
+"""``groundstation bench swarm``: the tick's compute for 1-16 vehicles, serial and pooled."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from groundstation.commands.common import handle_errors, write_json
+from groundstation.control.controller import ControllerKind
+from groundstation.core.errors import UserInputError
+
+MIN_HEADLINE_TICKS = 300
+"""Fewer timed ticks than this: a p99 of a handful of samples, a smoke test."""
+MAX_VEHICLES = 64
+
+
+def _counts(text: str) -> list[int]:
+    try:
+        counts = sorted({int(c) for c in text.split(",") if c.strip()})
+    except ValueError:
+        raise UserInputError(
+            f"--vehicles {text!r}: give vehicle counts separated by commas, e.g. 1,2,4,8,16"
+        ) from None
+    if not counts or not all(1 <= c <= MAX_VEHICLES for c in counts):
+        raise UserInputError(
+            f"--vehicles {text!r}: every count must be between 1 and {MAX_VEHICLES}, "
+            "e.g. 1,2,4,8,16"
+        )
+    return counts
+
+
+def _kinds(text: str) -> list[ControllerKind]:
+    names = [k.strip() for k in text.split(",") if k.strip()]
+    known = ", ".join(k.value for k in ControllerKind)
+    kinds = []
+    for name in names:
+        try:
+            kinds.append(ControllerKind(name))
+        except ValueError:
+            raise UserInputError(
+                f"--kinds: unknown controller {name!r}; give some of {known}, comma-separated"
+            ) from None
+    if not kinds:
+        raise UserInputError(f"--kinds {text!r}: give some of {known}, comma-separated")
+    return list(dict.fromkeys(kinds))
+
+
+@handle_errors
+def bench_swarm_command(
+    vehicles: Annotated[str, typer.Option(help="Vehicle counts, comma-separated.")] = "1,2,4,8,16",
+    kinds: Annotated[
+        str, typer.Option(help="Controller kinds, comma-separated.")
+    ] = "lqr,ic,eic,mpc,mpcmb",
+    ticks: Annotated[int, typer.Option(help="Timed ticks per row (after 20 warm-up ticks).")] = 300,
+    workers: Annotated[
+        int | None, typer.Option(help="Most pool workers, at most the cores (default: the cores).")
+    ] = None,
+    json_path: Annotated[
+        Path | None, typer.Option("--json", help="Write the rows as JSON to this file.")
+    ] = None,
+) -> None:
+    """Time one 100 Hz tick of N vehicles' controllers (three axes each), serial and in a
+    persistent process pool (at most one worker per core, whole vehicles per worker), with
+    the pool's inputs checked bit-equal to the serial ones; prints per controller the
+    largest N whose p99 is within the 10 ms tick and within 2 ms."""
+    from rich.console import Console
+    from rich.table import Table
+
+    from groundstation.bench.swarm import TARGET_MS, TICK_MS, run_swarm_bench, to_json
+
+    counts = _counts(vehicles)
+    chosen = _kinds(kinds)
+    if not 1 <= ticks <= 100_000:
+        raise UserInputError(f"--ticks must be between 1 and 100000, got {ticks}")
+    cores = os.cpu_count() or 1
+    if workers is not None and not 1 <= workers <= cores:
+        raise UserInputError(
+            f"--workers must be between 1 and the {cores} cores (one worker per core at "
+            f"most), got {workers}"
+        )
+    if json_path is not None and json_path.is_dir():
+        raise UserInputError(f"--json {json_path} is a directory; give a file name like s.json")
+    err = Console(stderr=True)
+    if ticks < MIN_HEADLINE_TICKS:
+        err.print(
+            f"[yellow]note: {ticks} ticks (< {MIN_HEADLINE_TICKS}): a smoke test, "
+            "not numbers to quote[/]"
+        )
+    bench = run_swarm_bench(
+        counts=counts,
+        kinds=chosen,
+        ticks=ticks,
+        workers=workers,
+        progress=lambda msg: err.print(f"[dim]{msg}[/]"),
+    )
+    doc = to_json(bench)
+    if json_path is not None:
+        write_json(json_path, doc, what="JSON file")
+    out = Console(width=None if Console().is_terminal else 110)
+    table = Table(
+        title=f"bench swarm · {ticks} ticks · {bench.cores} cores · "
+        f"1-min load {bench.load_start:.1f} → {bench.load_end:.1f}"
+    )
+    for col in ("N", "kind", "mode", "W", "median", "p99", "max", "pool/serial", "same u"):
+        table.add_column(col, justify="left" if col in ("kind", "mode") else "right")
+    serial = {(r.vehicles, r.kind): r.median_ms for r in bench.rows if r.mode == "serial"}
+    for r in bench.rows:
+        base = serial.get((r.vehicles, r.kind))
+        table.add_row(
+            str(r.vehicles),
+            r.kind,
+            r.mode,
+            str(r.workers),
+            f"{r.median_ms:.3f} ms",
+            f"{r.p99_ms:.3f} ms",
+            f"{r.max_ms:.3f} ms",
+            f"{r.median_ms / base:.2f}" if r.mode == "pool" and base else "",
+            "yes" if r.matches_serial else "NO",
+            style="red" if not r.matches_serial else None,
+        )
+    out.print(table)
+    largest = Table(title="largest N measured with p99 within the budget (0: none)")
+    for col in (
+        "kind",
+        f"serial ≤ {TICK_MS:g} ms",
+        f"pool ≤ {TICK_MS:g} ms",
+        f"serial ≤ {TARGET_MS:g} ms",
+        f"pool ≤ {TARGET_MS:g} ms",
+    ):
+        largest.add_column(col, justify="left" if col == "kind" else "right")
+    for k in dict.fromkeys(r.kind for r in bench.rows):
+        largest.add_row(
+            k,
+            *(
+                str(bench.largest(k, mode, budget))
+                for budget in (TICK_MS, TARGET_MS)
+                for mode in ("serial", "pool")
+            ),
+        )
+    out.print(largest)
+    if json_path is not None:
+        out.print(f"wrote {json_path}")
+    if not all(r.matches_serial for r in bench.rows):
+        raise typer.Exit(1)  # the pool computed something else: a bug, not a timing
