@@ -5,11 +5,15 @@
 10 ms ``stateEstimate`` block in real time, cflib's link bandwidth test over UDP (1 000
 back-to-back echoes to a ``sim-cf`` process: received, packets/s), and how much faster
 than real time lock-step flies a 30 s z-distance hover at 100 Hz (one setpoint per 10 ms)
-with 1, 4 and 8 vehicles stepped together.
+with 1, 4 and 8 vehicles stepped together (``--runs N`` hovers each, median and worst;
+``--hover-only`` skips the rest). The hover's CPU time is the whole process's (the
+simulation and cflib's threads) over the hover alone.
 """
 
 from __future__ import annotations
 
+import argparse
+import os
 import statistics
 import tempfile
 import threading
@@ -55,9 +59,9 @@ def _log_rate(uri: str, seconds: float) -> float:
     return (n1 - n0) / (t1 - t0)
 
 
-def _lockstep_hover(seconds: float, vehicles: int = 1) -> tuple[float, float]:
-    """Wall time of a lock-step hover of ``vehicles`` vehicles (each with a 10 ms pose log
-    block) and the lowest true height at the end."""
+def _lockstep_hover(seconds: float, vehicles: int = 1) -> tuple[float, float, float]:
+    """Wall and CPU time [s] of a lock-step hover of ``vehicles`` vehicles (each with a
+    10 ms pose log block) and the lowest true height at the end."""
     from contextlib import ExitStack
 
     from cflib.crazyflie import Crazyflie
@@ -78,16 +82,32 @@ def _lockstep_hover(seconds: float, vehicles: int = 1) -> tuple[float, float]:
             scf.cf.log.add_config(lc)
             lc.start()
             links.append((scf.cf.commander, get_clock(n)))
-        w0 = time.perf_counter()
+        w0, c0 = time.perf_counter(), time.process_time()
         for _ in range(int(round(seconds * 100))):
             for commander, clock in links:
                 commander.send_zdistance_setpoint(0.0, 0.0, 0.0, 0.5)
                 clock.sleep_until(clock.now() + 0.01)
-        wall = time.perf_counter() - w0
+        wall, cpu = time.perf_counter() - w0, time.process_time() - c0
         z_true = min(
             float(get_simulated_crazyflie(n).quad.state.position[2]) for n in range(vehicles)
         )
-    return wall, z_true
+    return wall, cpu, z_true
+
+
+def _hover_report(runs: int, seconds: float = 30.0) -> None:
+    print(f"lock-step {seconds:.0f} s z-distance hover at 100 Hz, {runs} run(s) each:")
+    for vehicles in (1, 4, 8):
+        rows = [_lockstep_hover(seconds, vehicles) for _ in range(runs)]
+        walls = [r[0] for r in rows]
+        cpus = [r[1] for r in rows]
+        med, worst = statistics.median(walls), max(walls)
+        print(
+            f"  {vehicles} vehicle(s): wall median {med:.2f} s, max {worst:.2f} s = "
+            f"{seconds / med:.1f}x real time (worst {seconds / worst:.1f}x), "
+            f"{seconds * vehicles / med:.0f}x vehicle-seconds; CPU median "
+            f"{statistics.median(cpus):.2f} s (lowest true height at the end "
+            f"{min(r[2] for r in rows):.3f} m)"
+        )
 
 
 def _bandwidth(count: int = 1000, size: int = 28) -> tuple[int, float]:
@@ -156,7 +176,16 @@ def _udp() -> tuple[float, float, float]:
 def main() -> None:
     from groundstation.drivers.mock import register_mock_driver
 
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--runs", type=int, default=1, help="hovers per vehicle count")
+    ap.add_argument("--hover-only", action="store_true", help="only the lock-step hover")
+    args = ap.parse_args()
     register_mock_driver()
+    print(f"nproc {os.cpu_count()}, load average {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
+    if args.hover_only:
+        _hover_report(args.runs)
+        print(f"load average at the end {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
+        return
     with tempfile.TemporaryDirectory() as cache:
         uncached = [_connect_times("mock://0", None) for _ in range(5)]
         _connect_times("mock://0", cache)  # fill the cache
@@ -176,13 +205,8 @@ def main() -> None:
     for size in (28, 4):
         got, rate = _bandwidth(1000, size)
         print(f"udp bandwidth test ({size} B echoes): {got}/1000 received, {rate:.0f} packets/s")
-    for vehicles in (1, 4, 8):
-        wall, z = _lockstep_hover(30.0, vehicles)
-        print(
-            f"lock-step 30 s z-distance hover at 100 Hz, {vehicles} vehicle(s): {wall:.2f} s "
-            f"wall = {30.0 / wall:.1f}x real time for all, {30.0 * vehicles / wall:.0f}x "
-            f"vehicle-seconds (lowest true height at the end {z:.3f} m)"
-        )
+    _hover_report(args.runs)
+    print(f"load average at the end {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
 
 
 if __name__ == "__main__":

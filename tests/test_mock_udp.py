@@ -182,3 +182,67 @@ def test_sim_cf_listens_on_this_machine_unless_bind_opens_it():
         )
         assert r.returncode == 2, r.stderr
         assert "Traceback" not in r.stderr and says in r.stderr and "--bind" in r.stderr
+
+
+def _two_free_ports() -> int:
+    """A port p with p and p + 1 free (sim-cf --count 2 takes consecutive ports)."""
+    for _ in range(50):
+        p = free_udp_port()
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+            try:
+                s.bind(("127.0.0.1", p + 1))
+            except OSError:
+                continue
+        return p
+    raise RuntimeError("no two consecutive free UDP ports")
+
+
+def test_sim_cf_count_serves_distinct_vehicles_to_cflib_swarm():
+    """`sim-cf --count 2`: two vehicles on consecutive ports, flown by cflib's Swarm: each
+    boots where it should (x = 0 and 0.5 m) and keeps its own parameters."""
+    from cflib.crazyflie.swarm import Swarm
+    from cflib.crazyflie.syncLogger import SyncLogger
+    from mock_helpers import pose_config
+
+    port = _two_free_ports()
+    proc = subprocess.Popen(
+        [str(GROUNDSTATION), "sim-cf", "--port", str(port), "--count", "2"],
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        banners = [proc.stderr.readline() for _ in range(2)]
+        uris = [f"udp://127.0.0.1:{port + k}" for k in range(2)]
+        for uri, banner in zip(uris, banners, strict=True):
+            assert uri in banner
+        xs: dict[str, float] = {}
+        lows: dict[str, float] = {}
+
+        def visit(scf, low: float) -> None:  # noqa: ANN001
+            scf.cf.param.set_value("pm.lowVoltage", low)
+            with SyncLogger(scf, pose_config()) as log:
+                for _, data, _ in log:
+                    xs[scf.cf.link_uri] = data["stateEstimate.x"]
+                    break
+
+        def read_back(scf) -> None:  # noqa: ANN001  (after both vehicles were written)
+            got = threading.Event()
+
+            def updated(_name: str, value: str) -> None:
+                lows[scf.cf.link_uri] = float(value)
+                got.set()
+
+            scf.cf.param.add_update_callback(group="pm", name="lowVoltage", cb=updated)
+            scf.cf.param.request_param_update("pm.lowVoltage")
+            assert got.wait(10.0)
+
+        with Swarm(uris) as swarm:
+            swarm.parallel_safe(visit, args_dict={uris[0]: [3.1], uris[1]: [3.3]})
+            swarm.parallel_safe(read_back)
+        assert xs[uris[0]] == pytest.approx(0.0, abs=0.05)
+        assert xs[uris[1]] == pytest.approx(0.5, abs=0.05)
+        assert (lows[uris[0]], lows[uris[1]]) == pytest.approx((3.1, 3.3))  # its own parameters
+    finally:
+        proc.send_signal(signal.SIGINT)
+        proc.communicate(timeout=10)
+    assert proc.returncode == 0
