@@ -59,16 +59,23 @@ def _log_rate(uri: str, seconds: float) -> float:
     return (n1 - n0) / (t1 - t0)
 
 
-def _lockstep_hover(seconds: float, vehicles: int = 1) -> tuple[float, float, float]:
+def _lockstep_hover(
+    seconds: float, vehicles: int = 1, together: bool = False
+) -> tuple[float, float, float]:
     """Wall and CPU time [s] of a lock-step hover of ``vehicles`` vehicles (each with a
-    10 ms pose log block) and the lowest true height at the end."""
+    10 ms pose log block) and the lowest true height at the end; each vehicle's clock in
+    turn, or (``together``) all with ``sleep_until_together``."""
     from contextlib import ExitStack
 
     from cflib.crazyflie import Crazyflie
     from cflib.crazyflie.log import LogConfig
     from cflib.crazyflie.syncCrazyflie import SyncCrazyflie
 
-    from groundstation.drivers.mock import get_clock, get_simulated_crazyflie
+    from groundstation.drivers.mock import (
+        get_clock,
+        get_simulated_crazyflie,
+        sleep_until_together,
+    )
 
     with ExitStack() as stack:
         links = []
@@ -83,7 +90,13 @@ def _lockstep_hover(seconds: float, vehicles: int = 1) -> tuple[float, float, fl
             lc.start()
             links.append((scf.cf.commander, get_clock(n)))
         w0, c0 = time.perf_counter(), time.process_time()
-        for _ in range(int(round(seconds * 100))):
+        clocks = [clock for _, clock in links]
+        for k in range(int(round(seconds * 100))):
+            if together:
+                for commander, _ in links:
+                    commander.send_zdistance_setpoint(0.0, 0.0, 0.0, 0.5)
+                sleep_until_together(clocks, (k + 1) * 0.01)
+                continue
             for commander, clock in links:
                 commander.send_zdistance_setpoint(0.0, 0.0, 0.0, 0.5)
                 clock.sleep_until(clock.now() + 0.01)
@@ -96,13 +109,14 @@ def _lockstep_hover(seconds: float, vehicles: int = 1) -> tuple[float, float, fl
 
 def _hover_report(runs: int, seconds: float = 30.0) -> None:
     print(f"lock-step {seconds:.0f} s z-distance hover at 100 Hz, {runs} run(s) each:")
-    for vehicles in (1, 4, 8):
-        rows = [_lockstep_hover(seconds, vehicles) for _ in range(runs)]
+    for vehicles, together in ((1, False), (4, False), (8, False), (4, True), (8, True)):
+        rows = [_lockstep_hover(seconds, vehicles, together) for _ in range(runs)]
         walls = [r[0] for r in rows]
         cpus = [r[1] for r in rows]
         med, worst = statistics.median(walls), max(walls)
+        how = "sleep_until_together" if together else "each clock in turn"
         print(
-            f"  {vehicles} vehicle(s): wall median {med:.2f} s, max {worst:.2f} s = "
+            f"  {vehicles} vehicle(s), {how}: wall median {med:.2f} s, max {worst:.2f} s = "
             f"{seconds / med:.1f}x real time (worst {seconds / worst:.1f}x), "
             f"{seconds * vehicles / med:.0f}x vehicle-seconds; CPU median "
             f"{statistics.median(cpus):.2f} s (lowest true height at the end "

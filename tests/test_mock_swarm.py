@@ -54,3 +54,50 @@ def test_two_vehicle_swarm_flight():
         assert peaks[n] == pytest.approx(z, abs=0.12)
         assert ends[n].position[:2] == pytest.approx(starts[n][:2], abs=0.15)
         assert ends[n].position[2] < 0.1
+
+
+def _lockstep_pair_hover(together: bool) -> tuple[list, list[int]]:
+    """Two lock-step vehicles hovering 1 s (z-distance, 100 Hz, a 10 ms pose block each):
+    their true states and the pose samples cflib delivered."""
+    from contextlib import ExitStack
+
+    from cflib.crazyflie import Crazyflie
+    from cflib.crazyflie.syncCrazyflie import SyncCrazyflie
+    from mock_helpers import pose_config
+
+    from groundstation.drivers.mock import get_clock, sleep_until_together
+
+    numbers = (70, 71)
+    with ExitStack() as stack:
+        links, counts = [], [0, 0]
+        for i, n in enumerate(numbers):
+            scf = stack.enter_context(
+                SyncCrazyflie(f"mock://{n}?lockstep=1&seed={n}&x={i}", cf=Crazyflie())
+            )
+            lc = pose_config()
+            lc.data_received_cb.add_callback(lambda *_, i=i: counts.__setitem__(i, counts[i] + 1))
+            scf.cf.log.add_config(lc)
+            lc.start()
+            links.append((scf.cf.commander, get_clock(n)))
+        clocks = [c for _, c in links]
+        for _ in range(100):
+            for commander, _ in links:
+                commander.send_zdistance_setpoint(0.0, 0.0, 0.0, 0.4)
+            if together:
+                sleep_until_together(clocks, clocks[0].now() + 0.01)
+            else:
+                for clock in clocks:
+                    clock.sleep_until(clock.now() + 0.01)
+        states = [get_simulated_crazyflie(n).true_state() for n in numbers]
+        return states, list(counts)
+
+
+def test_sleep_until_together_steps_each_vehicle_as_its_own_clock_would():
+    one_by_one, counts_1 = _lockstep_pair_hover(together=False)
+    together, counts_2 = _lockstep_pair_hover(together=True)
+    for a, b in zip(one_by_one, together, strict=True):
+        assert a.t == b.t
+        assert list(a.position) == list(b.position)  # bit-identical
+        assert list(a.quaternion) == list(b.quaternion)
+    assert together[0].position[2] > 0.1 and together[1].position[0] == pytest.approx(1.0, abs=0.1)
+    assert counts_1 == counts_2 and min(counts_2) >= 95  # every sample consumed

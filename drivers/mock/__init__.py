@@ -7,11 +7,13 @@ simulated Crazyflie; after connecting, ``get_simulated_crazyflie(N)`` is it
 ``get_clock(N)`` its clock (``now()``, ``sleep_until(t)``; lock-step with
 ``lockstep=1``). In lock-step nothing moves between ``sleep_until`` calls: wait
 for anything simulated (estimator convergence, log data) through that clock,
-e.g. with :func:`groundstation.drivers.connect.wait_for_estimator`. ``groundstation sim-cf``
-serves the same device over UDP (:mod:`groundstation.drivers.mock.udp_server`);
+e.g. with :func:`groundstation.drivers.connect.wait_for_estimator`;
+``sleep_until_together(clocks, t)`` steps several lock-step vehicles at once.
+``groundstation sim-cf`` serves the same device over UDP (:mod:`groundstation.drivers.mock.udp_server`);
 ``python -m benchmarks.mock_link`` prints its speed.
 """
 
+from groundstation.drivers.mock.clock import sleep_until_together
 from groundstation.drivers.mock.link import (
     MockDriver,
     clock_for_uri,
@@ -28,4 +30,5 @@ __all__ = [
     "get_device",
     "get_simulated_crazyflie",
     "register_mock_driver",
+    "sleep_until_together",
 ]

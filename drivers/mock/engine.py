@@ -110,8 +110,9 @@ class SimEngine:
                 self._flush_down(time.monotonic())
             self._stop.wait(REALTIME_CHUNK_S)
 
-    def advance(self, t: float, *, drain_timeout: float = 5.0) -> None:
-        """Lock-step: advance to ``t`` [s], deliver what is due, wait until the host took it."""
+    def advance(self, t: float, *, drain_timeout: float = 5.0, wait: bool = True) -> None:
+        """Lock-step: advance to ``t`` [s], deliver what is due, wait until the host took it
+        (``wait=False``: return at once; the caller waits with :meth:`wait_drained`)."""
         sim = self.sim
         if self.drain is not None:
             # first let cflib finish what it is doing (e.g. answering a log-block "created"
@@ -128,8 +129,13 @@ class SimEngine:
                 if sim.t >= t - 1e-9:
                     break
             self._flush_down(sim.t)
+        if wait:
+            self.wait_drained(drain_timeout)
+
+    def wait_drained(self, timeout: float = 5.0) -> None:
+        """Lock-step: wait until the host has consumed everything delivered."""
         if self.drain is not None:
-            self.drain(drain_timeout)
+            self.drain(timeout)
 
     # -- packets ---------------------------------------------------------------
     def uplink(self, port: int, channel: int, data: bytes) -> None:
