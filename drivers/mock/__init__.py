@@ -9,8 +9,9 @@ simulated Crazyflie; after connecting, ``get_simulated_crazyflie(N)`` is it
 for anything simulated (estimator convergence, log data) through that clock,
 e.g. with :func:`groundstation.drivers.connect.wait_for_estimator`;
 ``sleep_until_together(clocks, t)`` steps several lock-step vehicles at once.
-``groundstation sim-cf`` serves the same device over UDP (:mod:`groundstation.drivers.mock.udp_server`);
-``python -m benchmarks.mock_link`` prints its speed.
+``groundstation sim-cf`` serves the same device over UDP
+(:mod:`groundstation.drivers.mock.udp_server`); ``python -m benchmarks mock_link`` prints
+its speed.
 """
 
 from groundstation.drivers.mock.clock import sleep_until_together
