@@ -68,13 +68,20 @@ def _from_log(path: Path) -> dict:
 
     log = read_flight_log(path)
     track = [r for r in log.steps if r.phase == "track"]
-    hold = [r for r in log.steps if r.phase == "goto"][-1]
+    holds = [r for r in log.steps if r.phase == "goto"]
+    if not track or not holds:
+        return {}
+    hold = holds[-1]
     later = [r for r in track if r.t - track[0].t >= SETTLED_S]
     m = metrics_from_records(later, controller="eic", model="flight", trajectory="lab")
     return {
         "start_error_m": float(np.linalg.norm(track[0].position - hold.reference_position)),
         "ISE_settled": m.ISE,
     }
+
+
+def _f(r: dict, key: str, digits: int) -> str:
+    return f"{r[key]:.{digits}f}" if key in r else "–"
 
 
 def _row(latency: float, loss: float, where: str, r: dict) -> str:
@@ -86,8 +93,8 @@ def _row(latency: float, loss: float, where: str, r: dict) -> str:
     run = r.get("run", {})
     ended = "completed" if r["exit"] == 0 else f"exit {r['exit']} ({run.get('failsafe')})"
     return (
-        f"| {latency:g} | {loss:g} | {where} | {r['start_error_m']:.3f} | {r['ISE']:.4f} | "
-        f"{r['ISE_settled']:.4f} | {r['E']:.2f} | "
+        f"| {latency:g} | {loss:g} | {where} | {_f(r, 'start_error_m', 3)} | {r['ISE']:.4f} | "
+        f"{_f(r, 'ISE_settled', 4)} | {r['E']:.2f} | "
         f"{r['control_actions']} | {r['infeasible_steps']} | {r['constraint_violations']} | "
         f"{ended} |"
     )
@@ -99,10 +106,12 @@ def main() -> int:
     ap.add_argument("--jobs", type=int, default=2, help="flights at once (processes)")
     ap.add_argument("--seed", type=int, default=16, help="seed of the loss and the pose noise")
     ap.add_argument("--out", type=Path, help="also write the table (Markdown) here")
+    ap.add_argument("--keep", type=Path, help="keep the flights' logs and metrics here")
     args = ap.parse_args()
     runs = [(lat, loss, ob) for lat, loss in CONDITIONS for ob in (False, True)]
     with tempfile.TemporaryDirectory(prefix="onboard-latency-") as tmp:
-        d = Path(tmp)
+        d = Path(tmp) if args.keep is None else args.keep
+        d.mkdir(parents=True, exist_ok=True)
         with ThreadPoolExecutor(max_workers=args.jobs) as pool:
             futures = [
                 pool.submit(_fly, args.mission, 20 + i, lat, loss, ob, args.seed, d)

@@ -10,7 +10,8 @@ What ``groundstation fly --onboard`` needs of a connected Crazyflie (docs/onboar
 - :meth:`OnboardApp.select` — ``gsic.offset/pieces/steps`` and ``stabilizer.controller = 5``
   (``ControllerTypeOot``, the firmware's ``controller.h``), each write confirmed;
 - :meth:`OnboardApp.start` / :meth:`OnboardApp.stop` — ``gsic.run`` 1 / 0, sent without
-  waiting (they are written from the 100 Hz loop; the app's log tells when it took effect);
+  waiting (they are written from the 100 Hz loop; the app's log tells when it took effect;
+  on a lock-step simulation the start waits for the echo);
 - :meth:`OnboardApp.latest` — the app's step as logged every 10 ms in one block
   (``k`` int32, ``u`` float32 ×3, ``c`` as FP16 ×3, ``fallback`` uint8: 23 of 26 bytes).
 
@@ -159,8 +160,16 @@ class OnboardApp:
         except Exception as exc:  # noqa: BLE001 - a lost link is the loop's failsafe
             logger.warning("gsic.run = %d not sent: %s", value, exc)
 
-    def start(self) -> None:
-        """``gsic.run = 1``: the app reads the pieces and flies sample 0 at its next tick."""
+    def start(self, *, confirm: bool = False) -> None:
+        """``gsic.run = 1``: the app reads the pieces and flies sample 0 at its next tick.
+
+        ``confirm``: wait for the vehicle's echo (a lock-step simulation, whose time stands
+        still meanwhile, so the track starts at a known tick; in real time the loop must
+        not wait a round trip)."""
+        if confirm:
+            if not self.driver.set_parameter("gsic.run", "1"):
+                logger.warning("gsic.run = 1 not confirmed")
+            return
         self._run(1)
 
     def stop(self) -> None:

@@ -14,7 +14,8 @@ hands over to the ``gsic`` out-of-tree controller app and watches:
    pieces are written into the trajectory memory, ``gsic.pieces/steps`` set and the
    controller selected (``stabilizer.controller = 5``; with ``gsic.run = 0`` it flies the
    firmware's PID, so take-off and the go-to are as in any flight);
-3. at the last sample of the hold before the track, ``gsic.run = 1``; the state machine
+3. at the last sample of the hold before the track, ``gsic.run = 1`` (on a lock-step
+   simulation the write is confirmed before the loop goes on); the state machine
    stays at that sample (still holding) until the app's log reports its first step
    ``j``, then jumps to track sample ``j`` and from there advances with the flight clock:
    track sample ``k`` is the sample the vehicle flew when it logged the pose shown at
@@ -74,6 +75,7 @@ class OnboardDesign:
         """``make_runner`` for ``run_mission``: it sets the vehicle up (after the preflight,
         before arming), then builds the ground station's runner and wraps it."""
         from groundstation.drivers.onboard_app import OnboardApp, flash_simulated
+        from groundstation.flight.mission_run import is_lockstep
 
         def make(buffers: dict) -> OnboardTrack:
             if self.library is not None:
@@ -83,7 +85,13 @@ class OnboardDesign:
             app.upload(self.trajectory)
             app.select(pieces=self.pieces, steps=self.steps)
             app.start_logging()
-            return OnboardTrack(make_runner(buffers), app, driver.clock, self.stall_s)
+            return OnboardTrack(
+                make_runner(buffers),
+                app,
+                driver.clock,
+                self.stall_s,
+                confirm_start=is_lockstep(uri),
+            )
 
         return make
 
@@ -131,8 +139,11 @@ class OnboardTrack:
     each flying action and :meth:`release` for every other action and at its end.
     """
 
-    def __init__(self, inner: Any, app: Any, clock: Any, stall_s: float) -> None:
+    def __init__(
+        self, inner: Any, app: Any, clock: Any, stall_s: float, *, confirm_start: bool = False
+    ) -> None:
         self.inner = inner
+        self._confirm_start = confirm_start  # wait for gsic.run = 1's echo (lock step)
         self.axes = inner.axes
         self.app = app
         self.clock = clock
@@ -243,7 +254,7 @@ class OnboardTrack:
         self._start_seq = s.seq if s is not None else 0
         self._start_k = s.k if s is not None else 0
         self._start_t = self.clock.now()
-        self.app.start()
+        self.app.start(confirm=self._confirm_start)
         self._running = True
         self._event(
             "info", "onboard: gsic.run = 1; holding at the start until the vehicle's first step"
