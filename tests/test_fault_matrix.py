@@ -36,7 +36,7 @@ class Case:
 
     name: str
     query: str  # the mock:// query besides lockstep=1
-    outcome: str  # completes | lands | stops | refused | no connection
+    outcome: str  # completes | lands | stops | stops before the track | refused | no connection
     exit: int
     failsafe: str = ""  # the first failsafe's reason ("" none)
     options: tuple[str, ...] = ()  # extra fly options
@@ -84,6 +84,22 @@ MATRIX: tuple[Case, ...] = (
         needs=("crashed",),
     ),
     Case("locked at start", "locked=1", "refused", 1, "preflight", needs=("locked",)),
+    Case(
+        "tumbled at start",
+        "tumble_after_s=0",
+        "refused",
+        1,
+        "preflight",
+        needs=("tumble_after_s",),
+    ),
+    Case(
+        "too heavy to climb (thrust/weight 0.5)",
+        "mass_scale=2&thrust_scale=0.5",
+        "stops before the track",
+        1,
+        "no-climb",
+        needs=("mass_scale", "thrust_scale"),
+    ),
     Case(
         "locked mid-flight",
         f"lock_after_s={MID_TRACK_S}",
@@ -220,6 +236,9 @@ def test_fault(tmp_path, monkeypatch, case, mode):
     elif case.outcome == "lands":
         assert phases[-1] in ("land", "blind-land")
         assert sim.quad.state.position[2] < 0.1  # on the floor at the end
+    elif case.outcome == "stops before the track":
+        assert flight.steps and "motor-stop" in failsafes[-1]
+        assert phases[0] == "takeoff" and "track" not in phases
     elif case.outcome == "stops":
         assert flight.steps and "motor-stop" in failsafes[-1]
         if len(case.signals) >= 2:  # the operator is told what the second signal did

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import dataclasses
 import io
+import os
 from pathlib import Path
 
 import pytest
@@ -162,7 +163,10 @@ def _fault_available(name: str) -> bool:
     return True
 
 
-def _sim_cf(faults: str):
+def _sim_cf(faults: str, *, realtime: bool = False):
+    """A sim-cf server with ``faults``; ``realtime``: at SCHED_FIFO where permitted (root and
+    chrt), so that a loaded machine does not starve the simulated vehicle's own process."""
+    import shutil
     import socket
     import subprocess
     import sys
@@ -171,8 +175,10 @@ def _sim_cf(faults: str):
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
     exe = Path(sys.executable).with_name("groundstation")
+    chrt = shutil.which("chrt") if realtime and os.geteuid() == 0 else None
     server = subprocess.Popen(
-        [str(exe), "sim-cf", "--port", str(port), "--faults", faults],
+        [*([chrt, "-f", "30"] if chrt else []), str(exe), "sim-cf", "--port", str(port)]
+        + ["--faults", faults],
         stderr=subprocess.PIPE,
         text=True,
     )
@@ -202,11 +208,18 @@ def _fly_cli(uri: str, tmp_path: Path, *options: str):
     return proc, log
 
 
-@pytest.mark.parametrize(("fault", "fix"), [("crashed", "--recover-crash"), ("locked", "restart")])
-def test_sim_cf_refuses_a_vehicle_that_cannot_fly(tmp_path, fault, fix):
-    if not _fault_available(fault):
+@pytest.mark.parametrize(
+    ("query", "fault", "fix"),
+    [
+        ("crashed=1", "crashed", "--recover-crash"),
+        ("locked=1", "locked", "restart"),
+        ("tumble_after_s=0", "tumbled", "upright"),
+    ],
+)
+def test_sim_cf_refuses_a_vehicle_that_cannot_fly(tmp_path, query, fault, fix):
+    if not _fault_available(query.split("=")[0]):
         pytest.skip(f"the simulated Crazyflie has no {fault} fault yet")
-    server, uri = _sim_cf(f"{fault}=1")
+    server, uri = _sim_cf(query)
     try:
         proc, log = _fly_cli(uri, tmp_path)
     finally:
@@ -245,3 +258,32 @@ def test_sim_cf_recover_crash_flies(tmp_path):
     failsafes = [t for t in texts if t.startswith("failsafe ")]
     if proc.returncode != 0:
         assert proc.returncode == 1 and failsafes[0].startswith("failsafe stale-pose"), proc.stderr
+
+
+def test_sim_cf_a_vehicle_that_cannot_climb_is_stopped_within_the_bound(tmp_path):
+    """Over UDP in real time: twice the mass on half the thrust (thrust-to-weight about 0.5),
+    the motors stopped at the climb bound."""
+    server, uri = _sim_cf("mass_scale=2&thrust_scale=0.5", realtime=True)
+    try:
+        proc, log = _fly_cli(uri, tmp_path, "--realtime")
+    finally:
+        server.terminate()
+        server.wait(timeout=30)
+    assert proc.returncode == 1, proc.stderr
+    assert "Traceback" not in proc.stderr
+    flight = read_flight_log(log)
+    failsafes = [e for e in flight.events if e.text.startswith("failsafe ")]
+    assert failsafes, proc.stderr
+    first = failsafes[0]
+    if os.geteuid() != 0 and first.text.startswith("failsafe stale-pose"):
+        pytest.skip("the simulator's process was starved (no real-time priority without root)")
+    assert first.text.startswith("failsafe no-climb") and "motor-stop" in first.text, first.text
+    takeoff = [s for s in flight.steps if s.phase == "takeoff"]
+    assert takeoff and "track" not in {s.phase for s in flight.steps}
+    mission = load_mission(tmp_path / "hover.toml")
+    plan = mission_plan(mission, takeoff[0].position, 1)
+    state = machine.FlightState(mode=machine.Mode.TAKEOFF, mission=mission, plan=plan)
+    bound = machine.climb_bound_s(state)
+    # real time: the first tick past the bound, give or take a period or two of jitter
+    assert bound <= first.t - takeoff[0].t <= bound + 0.05
+    assert max(s.position[2] for s in flight.steps) < machine.CLIMB_FRACTION * 0.8
