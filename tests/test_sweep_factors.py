@@ -222,3 +222,27 @@ def test_auto_latency_on_the_lockstep_mock_finds_the_loop_delay(tmp_path: Path) 
     assert rows[1]["latency_s"] == pytest.approx(0.04, abs=0.001)
     assert rows[1]["ISE"] == rows[0]["ISE"] and rows[1]["violations"] == 0
     assert rows[1]["design_hash"] != rows[0]["design_hash"]
+
+
+def test_seeds_option_runs_a_subset_with_the_full_sweeps_run_ids(tmp_path: Path) -> None:
+    from typer.testing import CliRunner
+
+    from groundstation.cli import app
+
+    spec = tmp_path / "s.toml"
+    spec.write_text(
+        'name = "s"\nplant = "planar"\ncontrollers = ["lqr"]\nseeds = [0, 1, 2]\n'
+        "duration_s = 0.5\n",
+        encoding="utf-8",
+    )
+    out = tmp_path / "o"
+    runner = CliRunner()
+    part = runner.invoke(app, ["bench", "sweep", str(spec), "--out", str(out), "--seeds", "1"])
+    assert part.exit_code == 0, part.output
+    full_ids = {r.run_id for r in expand(*load_sweep(spec))}
+    (done,) = [p.stem for p in (out / "runs").glob("*.json")]
+    assert done in full_ids
+    rest = runner.invoke(app, ["bench", "sweep", str(spec), "--out", str(out), "--no-report"])
+    assert rest.exit_code == 0 and "1 already finished" in rest.output
+    bad = runner.invoke(app, ["bench", "sweep", str(spec), "--out", str(out), "--seeds", "7"])
+    assert bad.exit_code == 2 and "--seeds" in bad.output

@@ -26,6 +26,13 @@ def bench_sweep_command(
         str | None,
         typer.Option(help="Dask scheduler address tcp://HOST:PORT (instead of local workers)."),
     ] = None,
+    seeds: Annotated[
+        str | None,
+        typer.Option(
+            help="Only these of the file's seeds, comma-separated (e.g. 0 or 0,1): a smaller "
+            "sweep whose runs are the full one's (a rerun without it adds the others).",
+        ),
+    ] = None,
     no_report: Annotated[
         bool, typer.Option("--no-report", help="Only the table, no Markdown or figures.")
     ] = False,
@@ -48,6 +55,8 @@ def bench_sweep_command(
     if out.exists() and not out.is_dir():
         raise UserInputError(f"--out {out} is a file; give a folder")
     spec, mission = load_sweep(spec_path)
+    if seeds is not None:
+        spec = spec.model_copy(update={"seeds": _seed_subset(seeds, spec.seeds)})
     runs = expand(spec, mission)
     out.mkdir(parents=True, exist_ok=True)
     todo = len(pending(out, runs))
@@ -80,3 +89,20 @@ def bench_sweep_command(
     typer.echo(f"table: {out / TABLE}")
     if not no_report:
         typer.echo(f"report: {out / 'report.md'}")
+
+
+def _seed_subset(text: str, seeds: list[int]) -> list[int]:
+    """``--seeds 0,2``: the listed seeds, each one of the file's (UserInputError otherwise)."""
+    try:
+        chosen = [int(part) for part in text.split(",") if part.strip()]
+    except ValueError:
+        raise UserInputError(
+            f"--seeds {text!r}: give seeds as integers, e.g. --seeds 0,1"
+        ) from None
+    missing = [s for s in chosen if s not in seeds]
+    if not chosen or missing:
+        raise UserInputError(
+            f"--seeds {text!r}: choose among the sweep file's seeds {seeds}"
+            + (f" ({missing} are not)" if missing else "")
+        )
+    return list(dict.fromkeys(chosen))

@@ -97,15 +97,19 @@ def figures(table: pa.Table, out: Path) -> list[Path]:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    rows = [r for r in table.to_pylist() if r["status"] == "ok"]
+    everything = table.to_pylist()
+    rows = [r for r in everything if r["status"] == "ok"]
+    controllers = sorted({r["controller"] for r in everything})
+    colour = {c: f"C{i}" for i, c in enumerate(controllers)}  # one colour per controller
     paths = []
     for factor in _varied(rows):
         sub = _nominal(rows, _varied(rows), factor)
+        lost = [r for r in _nominal(everything, _varied(rows), factor) if r["status"] != "ok"]
         levels = sorted({_level(r, factor) for r in sub})
         for metric in METRICS:
             if all(math.isnan(_value(r, metric)) for r in sub):
                 continue  # ISE_true: only the simulations know the true state
-            fig, ax = plt.subplots(figsize=(5.0, 3.4), dpi=120)
+            fig, ax = plt.subplots(figsize=(5.6, 3.6), dpi=120)
             for ctrl, comp in _groups(sub):
                 med, lo, hi = [], [], []
                 for lv in levels:
@@ -120,22 +124,99 @@ def figures(table: pa.Table, out: Path) -> list[Path]:
                 x = [float(lv) for lv in levels]
                 label = f"{ctrl}{COMPENSATION[comp]}"
                 ls = {"no": "-", "yes": "--", "auto": ":"}[comp]
-                line = ax.plot(x, med, marker="o", ls=ls, label=label)[0]
-                ax.fill_between(x, lo, hi, color=line.get_color(), alpha=0.15, lw=0)
+                c = colour[ctrl]
+                ax.plot(x, med, marker="o", ms=4, ls=ls, color=c, label=label)
+                ax.fill_between(x, lo, hi, color=c, alpha=0.15, lw=0)
+                # a level where every run of this line ended in a failsafe: × at the top
+                failed = sorted(
+                    {
+                        float(_level(r, factor))
+                        for r in lost
+                        if r["controller"] == ctrl and _comp(r) == comp
+                    }
+                )
+                if failed:
+                    ax.plot(
+                        failed,
+                        [0.97] * len(failed),
+                        marker="x",
+                        ls="none",
+                        color=c,
+                        transform=ax.get_xaxis_transform(),
+                        clip_on=False,
+                    )
             ax.set_xlabel(factor)
             ax.set_ylabel(metric)
             vals = [_value(r, metric) for r in sub if not math.isnan(_value(r, metric))]
             if metric in ("ISE", "E", "J") and min(vals) > 0 and max(vals) > 10 * min(vals):
                 ax.set_yscale("log")
             ax.grid(True, alpha=0.3)
-            ax.legend(fontsize=7)
-            ax.set_title(f"{metric} vs {factor} (median, min–max over seeds)", fontsize=9)
+            ax.legend(fontsize=6, ncol=2)
+            title = f"{metric} vs {factor} (median, min–max over seeds"
+            title += "; ×: runs ended by a failsafe)" if lost else ")"
+            ax.set_title(title, fontsize=8)
             fig.tight_layout()
             path = out / f"fig_{metric}_vs_{factor}.png"
             fig.savefig(path)
             plt.close(fig)
             paths.append(path)
     return paths
+
+
+def _base(rows: list[dict[str, Any]], factor: str) -> Any:
+    """The level a table holds ``factor`` at: its nominal, else its smallest."""
+    levels = sorted({_level(r, factor) for r in rows if _level(r, factor) is not None})
+    return NOMINAL[factor] if NOMINAL.get(factor) in levels else (levels[0] if levels else None)
+
+
+def _table(
+    rows: list[dict[str, Any]],
+    factor: str,
+    groups: list[tuple[str, str, Any]],
+    *,
+    label: str | None = None,
+) -> list[str]:
+    """Markdown rows: per (controller, compensation[, level of ``label``]) the median ISE
+    of the finished runs at each level of ``factor``, its ratio to the controller's nominal
+    ISE, and the counts of runs with violations (vN) and failsafes (fN)."""
+    levels = sorted({_level(r, factor) for r in rows})
+    extra = f" {label} |" if label else ""
+    out = [
+        "| controller | comp. |" + extra + " " + " | ".join(f"{lv:g}" for lv in levels) + " |",
+        "|---|---|" + ("---|" if label else "") + "---|" * len(levels),
+    ]
+    varied = [f for f in FACTOR_COLUMNS if len({_level(r, f) for r in rows}) > 1]
+    for ctrl, comp, lv_other in groups:
+        nominal = [
+            r["ISE"]
+            for r in rows
+            if r["controller"] == ctrl
+            and _comp(r) == "no"
+            and r["status"] == "ok"
+            and all(_level(r, f) == _base(rows, f) for f in varied)
+        ]
+        base = _median(nominal)
+        cells = []
+        for lv in levels:
+            sel = [
+                r
+                for r in rows
+                if r["controller"] == ctrl
+                and _comp(r) == comp
+                and _level(r, factor) == lv
+                and (label is None or _level(r, label) == lv_other)
+            ]
+            done = [r for r in sel if r["status"] == "ok"]
+            med = _median([r["ISE"] for r in done])
+            nv = sum(1 for r in done if r["violations"] > 0)
+            nf = len(sel) - len(done)
+            ratio = f" ({med / base:.2f}×)" if med == med and base == base and base > 0 else ""
+            cells.append(
+                f"{_fmt(med)}{ratio}" + (f" v{nv}" if nv else "") + (f" f{nf}" if nf else "")
+            )
+        other = f" {lv_other:g} |" if label else ""
+        out.append(f"| {ctrl} | {comp} |{other} " + " | ".join(cells) + " |")
+    return out
 
 
 def _fmt(v: float) -> str:
@@ -159,41 +240,40 @@ def markdown(table: pa.Table, *, title: str, command: str, figs: list[Path]) -> 
     lines.append("")
     varied = _varied(ok)
     for factor in varied:
-        sub = _nominal(ok, varied, factor)
-        levels = sorted({_level(r, factor) for r in sub})
+        sub = _nominal(rows, varied, factor)
         lines += [
             f"## ISE vs {factor}",
             "",
-            "Median over seeds (other factors nominal); in brackets the ratio to the same "
-            "controller's nominal ISE (first level, no compensation); `vN` = N runs with a "
-            "constraint violation; failed runs are listed below and left out.",
+            "Median over seeds of the runs that finished (other factors nominal); in brackets "
+            "the ratio to the same controller's nominal ISE (first level, no compensation); "
+            "`vN` = N runs with a constraint violation, `fN` = N runs ended by a failsafe "
+            "(listed below; left out of the median).",
             "",
-            "| controller | comp. | " + " | ".join(f"{lv:g}" for lv in levels) + " |",
-            "|---|---|" + "---|" * len(levels),
         ]
-        for ctrl, comp in _groups(sub):
-            base = _median(
-                [
-                    r["ISE"]
-                    for r in sub
-                    if r["controller"] == ctrl
-                    and _comp(r) == "no"
-                    and _level(r, factor) == levels[0]
-                ]
-            )
-            cells = []
-            for lv in levels:
-                sel = [
-                    r
-                    for r in sub
-                    if r["controller"] == ctrl and _comp(r) == comp and _level(r, factor) == lv
-                ]
-                med = _median([r["ISE"] for r in sel])
-                nv = sum(1 for r in sel if r["violations"] > 0)
-                ratio = f" ({med / base:.2f}×)" if base == base and base > 0 else ""
-                cells.append(f"{_fmt(med)}{ratio}" + (f" v{nv}" if nv else ""))
-            lines.append(f"| {ctrl} | {comp} | " + " | ".join(cells) + " |")
+        lines += _table(sub, factor, [(ctrl, comp, None) for ctrl, comp in _groups(sub)])
         lines.append("")
+    if "latency_ms" in varied:
+        for other in (f for f in varied if f != "latency_ms"):
+            sub = [
+                r
+                for r in rows
+                if all(
+                    _level(r, f) == _base(rows, f) for f in varied if f not in (other, "latency_ms")
+                )
+            ]
+            groups = sorted(
+                {(r["controller"], _comp(r), _level(r, other)) for r in sub},
+                key=lambda g: (g[0], list(COMPENSATION).index(g[1]), g[2]),
+            )
+            lines += [
+                f"## ISE vs latency_ms and {other}",
+                "",
+                f"As above, one row per level of {other}; the ratio is to the controller's "
+                "nominal ISE (every factor at its first level, no compensation).",
+                "",
+            ]
+            lines += _table(sub, "latency_ms", groups, label=other)
+            lines.append("")
     if failed:
         lines += [
             "## Failed runs",
