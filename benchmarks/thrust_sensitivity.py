@@ -5,11 +5,12 @@ Crazyflie in lock-step (``groundstation fly M --uri 'mock://0?lockstep=1&…' --
 the true path) on the default plant, on each constant set
 (``groundstation.sim.quadrotor.CONSTANT_SETS``) with the matching ``[vehicle] thrust_map``,
 and with ``thrust_scale`` 0.9 and 1.1, the thrust-mode ones with the take-off-hold
-calibration on and off. Prints one Markdown table (J, ISE, E, how the flight ended, the
-calibration scale from the summary) and, with ``--json FILE``, the rows.
+calibration on and off and with the motor-lag compensation on and off. Prints one
+Markdown table (J, ISE, E, how the flight ended, the calibration scale from the summary)
+and, with ``--json FILE``, the rows.
 
 Run: ``python -m benchmarks thrust_sensitivity [--jobs 2] [--json rows.json]`` (about
-36 flights of 15 s each).
+40 flights of 15 s each).
 """
 
 from __future__ import annotations
@@ -38,6 +39,8 @@ MATCHING_MAP = {
     "upgrade": "compensated-upgrade",
     "paper": "uncompensated",
 }
+MATCHING_LAG = {"legacy": 0.1451, "paper": 0.02}
+"""[s] ``[vehicle] motor_lag_s`` of the sets whose lag is not the map's default."""
 
 
 @dataclass(frozen=True)
@@ -46,43 +49,54 @@ class Variant:
     query: str  # appended to mock://0?lockstep=1
     thrust_map: str
     calibrate: bool
+    compensate_lag: bool = True
+    motor_lag_s: float | None = None
 
 
 def variants(thrust_mode: bool) -> list[Variant]:
-    out = [Variant("default plant", "", "compensated-2.1+", True)]
+    stock = "compensated-2.1+"
+    out = [Variant("default plant", "", stock, True)]
+    if thrust_mode:
+        out.append(Variant("default plant, no lag compensation", "", stock, True, False))
     for name, cmap in MATCHING_MAP.items():
         if name != "stock":
-            out.append(Variant(f"constants={name}", f"&constants={name}", cmap, True))
-    for k in (0.9, 1.1):
-        out.append(Variant(f"thrust_scale={k}", f"&thrust_scale={k}", "compensated-2.1+", True))
-        if thrust_mode:
             out.append(
                 Variant(
-                    f"thrust_scale={k}, no calibration",
-                    f"&thrust_scale={k}",
-                    "compensated-2.1+",
-                    False,
+                    f"constants={name}",
+                    f"&constants={name}",
+                    cmap,
+                    True,
+                    motor_lag_s=MATCHING_LAG.get(name),
                 )
             )
+    for k in (0.9, 1.1):
+        q = f"&thrust_scale={k}"
+        out.append(Variant(f"thrust_scale={k}", q, stock, True))
+        if thrust_mode:
+            out.append(Variant(f"thrust_scale={k}, no calibration", q, stock, False))
+            out.append(Variant(f"thrust_scale={k}, no lag compensation", q, stock, True, False))
     return out
 
 
-def with_vehicle(text: str, thrust_map: str, calibrate: bool) -> str:
+def with_vehicle(text: str, v: Variant) -> str:
     """The mission text with a ``[vehicle]`` table before its first table."""
     lines = text.splitlines(keepends=True)
     first = next(i for i, line in enumerate(lines) if line.startswith("["))
     table = (
-        f'[vehicle]\nthrust_map = "{thrust_map}"\n'
-        f"calibrate_thrust = {'true' if calibrate else 'false'}\n\n"
+        f'[vehicle]\nthrust_map = "{v.thrust_map}"\n'
+        f"calibrate_thrust = {'true' if v.calibrate else 'false'}\n"
+        f"compensate_motor_lag = {'true' if v.compensate_lag else 'false'}\n"
     )
-    return "".join(lines[:first]) + table + "".join(lines[first:])
+    if v.motor_lag_s is not None:
+        table += f"motor_lag_s = {v.motor_lag_s}\n"
+    return "".join(lines[:first]) + table + "\n" + "".join(lines[first:])
 
 
 def fly(mission: str, v: Variant, tmp: Path) -> dict:
     src = (ROOT / "missions" / f"{mission}.toml").read_text()
     tag = f"{mission}-{abs(hash(v.label))}"
     path = tmp / f"{tag}.toml"
-    path.write_text(with_vehicle(src, v.thrust_map, v.calibrate))
+    path.write_text(with_vehicle(src, v))
     metrics = tmp / f"{tag}.json"
     uri = f"mock://0?lockstep=1{v.query}"
     proc = subprocess.run(

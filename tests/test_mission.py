@@ -624,6 +624,9 @@ def test_committed_schema_is_the_generated_one():
     [
         ('[vehicle]\nthrust_map = "compensated"\n', "vehicle.thrust_map"),
         ("[vehicle]\ncalibrate_thrust = 1\n", "vehicle.calibrate_thrust"),
+        ("[vehicle]\nmotor_lag_s = -0.1\n", "vehicle.motor_lag_s"),
+        ("[vehicle]\ncompensate_motor_lag = 0\n", "vehicle.compensate_motor_lag"),
+        ("[vehicle]\nmotor_lag_s = 0.05\nmotor_lag_target_s = 0.1\n", "motor_lag_target_s"),
     ],
 )
 def test_bad_vehicle_values_exit_2_naming_the_field(tmp_path, table, field):

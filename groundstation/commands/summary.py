@@ -11,6 +11,7 @@ period ``t_k - t_{k-1}`` (asynchronous flight). Jitter is the period error
 from __future__ import annotations
 
 import logging
+import math
 from typing import Any
 
 from groundstation.flight.loop import FlightResult
@@ -50,6 +51,13 @@ def summary_lines(result: FlightResult, metrics: RunMetrics) -> list[str]:
             f"mapped thrust over the {cal.window_s:.2f} s hold, map scaled by {cal.scale:.3f}"
         ]
     )
+    if math.isfinite(result.thrust_limit_n):
+        v = result.motor_lag_gain
+        lag = "not compensated" if math.isnan(v) else f"compensated (lead gain {v:.2f})"
+        calibration.append(
+            f"thrust: motor lag {lag}; at the {result.thrust_limit_n:.3f} N limit on "
+            f"{result.stats.thrust_limited} track ticks"
+        )
     return calibration + [
         f"track phase: {metrics.steps} steps over {metrics.duration_s:.2f} s, "
         f"N_s = {metrics.control_actions} control actions sent, overruns {metrics.overruns}",

@@ -31,6 +31,7 @@ from dataclasses import dataclass, replace
 
 from groundstation.core.command import ThrustMap
 from groundstation.core.constants import (
+    CRAZYFLOW_MOTOR_TAU,
     FIRMWARE_COMPENSATION_MIN_VBAT,
     FORSTER_THRUST_CURVE,
     MOTORS,
@@ -47,6 +48,15 @@ THRUST_CMD_MAX = 60000
 THRUST_CMD_MIN = 1000
 """The ground station never sends a positive thrust below this (the mock firmware treats
 less as zero; a real one would spin the motors at an idle that cannot lift)."""
+
+
+def identified_motor_lag(kind: ThrustMap) -> float:
+    """[s] the identified first-order thrust lag (command → collective thrust) of the
+    propellers a map is for: 2.1+ for ``compensated-2.1+`` and ``uncompensated`` (the
+    default propellers), the upgrade kit's for ``compensated-upgrade`` (docs/plants.md)."""
+    if kind is ThrustMap.COMPENSATED_UPGRADE:
+        return CRAZYFLOW_MOTOR_TAU["upgrade"]
+    return CRAZYFLOW_MOTOR_TAU["2.1+"]
 
 
 def thrust_from_voltage(fit: PropellerFit, v: float) -> float:
@@ -164,6 +174,12 @@ class ThrustCommandMap:
         if c <= 0.0:
             return 0
         return int(min(max(round(c), THRUST_CMD_MIN), THRUST_CMD_MAX))
+
+    @property
+    def ceiling_n(self) -> float:
+        """[N] the largest collective thrust the map can command: the firmware's RPYT cap
+        (60 000 counts) read through the map and its scale."""
+        return self.newtons_float(float(THRUST_CMD_MAX))
 
     def newtons(self, cmd: int) -> float:
         """Collective thrust [N] the map expects for an RPYT thrust integer (0 below 1000)."""

@@ -38,10 +38,12 @@ from groundstation.control.cascade import spatial_attitude_thrust
 from groundstation.control.controller import ControlOutput
 from groundstation.control.interruptible import DesignCancelled
 from groundstation.control.model import TS, Axis
+from groundstation.control.motor_lag import MotorLagCompensator
 from groundstation.core.clock import Clock
 from groundstation.core.command import Command, CommandMode
 from groundstation.core.constants import Z_ORIGIN_HEIGHT
 from groundstation.core.errors import FlightError
+from groundstation.core.thrust_map import ThrustCommandMap
 from groundstation.drivers.base import (
     Cancelled,
     Driver,
@@ -175,6 +177,7 @@ class LoopStats:
     track_actions: int = 0  # N_s over the track phase
     overruns: int = 0
     skipped_deadlines: int = 0
+    thrust_limited: int = 0  # track ticks whose thrust command was at the vehicle's ceiling
     period_errors_s: list[float] = field(default_factory=list)  # (t_k - t_{k-1}) - Ts
 
     def jitter(self) -> TimingStats:
@@ -195,6 +198,8 @@ class FlightResult:
     battery_v: float  # [V] last filtered value
     final_mode: str = ""  # the machine's last state (done, stopped)
     thrust_calibration: ThrustCalibration | None = None  # from the hold (thrust mode)
+    thrust_limit_n: float = math.nan  # [N] the thrust limit in force at the end (thrust mode)
+    motor_lag_gain: float = math.nan  # κ of the motor-lag compensation (NaN: off)
 
     def track_records(self) -> list[StepRecord]:
         return [r for r in self.records if r.phase == Phase.TRACK.value]
@@ -279,6 +284,17 @@ class FlightLoop:
         self._calibrate = (
             mission.vehicle.calibrate_thrust and mission.command_mode is CommandMode.THRUST
         )
+        veh = mission.vehicle
+        thrust_mode = mission.command_mode is CommandMode.THRUST
+        # The driver's map, mirrored for its ceiling (the firmware's 60 000 counts in newtons,
+        # times the calibration scale): no command asks for more than the vehicle can give.
+        self.thrust_map = ThrustCommandMap(veh.thrust_map)
+        self.motor_lag = (
+            MotorLagCompensator(veh.motor_lag_s, veh.motor_lag_target_s, Ts)
+            if thrust_mode and veh.compensate_motor_lag and veh.motor_lag_s > 0.0
+            else None
+        )
+        self._ceiling_told = not thrust_mode
         # Designed now, not when a failsafe fires: a DARE per axis (cold: ~25 ms measured)
         # inside the tick that starts a landing would overrun it.
         preset = mission.controller.options.preset
@@ -297,10 +313,30 @@ class FlightLoop:
             self.phases_reached.append(phase)
             self._event("info", f"phase {phase}")
 
+    def thrust_limit_n(self) -> float:
+        """[N] the thrust limit of every command: ``limits.max_thrust_n`` or the vehicle's
+        ceiling through the (calibrated) map, whichever is lower."""
+        return min(self.mission.limits.max_thrust_n, self.thrust_map.ceiling_n)
+
+    def _tell_ceiling(self) -> None:
+        self._ceiling_told = True
+        lim = self.mission.limits.max_thrust_n
+        ceiling = self.thrust_map.ceiling_n
+        if lim > ceiling:
+            self._event(
+                "warning",
+                f"limits.max_thrust_n = {lim:g} N is above the {ceiling:.3f} N the vehicle "
+                f"gives at the firmware's thrust cap (thrust map "
+                f"{self.mission.vehicle.thrust_map.value}, scale {self.thrust_map.scale:.3f}): "
+                f"thrust commands are limited to {ceiling:.3f} N",
+            )
+
     def _send(self, command: Command | None) -> bool:
         """Send (None = stop motors); False if the link is lost."""
         try:
             if command is None:
+                if self.motor_lag is not None:
+                    self.motor_lag.stopped()
                 self.driver.stop_motors()
             else:
                 self.driver.send(command)
@@ -309,11 +345,17 @@ class FlightLoop:
         return True
 
     def _command(
-        self, outputs: dict[Axis, ControlOutput], pose: PoseSample, ref_z: float
+        self,
+        outputs: dict[Axis, ControlOutput],
+        pose: PoseSample,
+        ref_z: float,
+        *,
+        track: bool = False,
     ) -> Command:
         lim = self.mission.limits
         a = [outputs[ax].u if ax in outputs else 0.0 for ax in AXES]
         yaw = yaw_from_quaternion(*pose.quaternion)
+        f_max = self.thrust_limit_n()
         att = spatial_attitude_thrust(
             a[0],
             a[1],
@@ -321,11 +363,16 @@ class FlightLoop:
             yaw=yaw,
             mass=lim.mass_kg,
             max_tilt=lim.max_tilt_rad,
-            f_max=lim.max_thrust_n,
+            f_max=f_max,
         )
         yaw_rate = max(-YAW_RATE_MAX, min(YAW_RATE_MAX, -YAW_GAIN * yaw))
         if self.mission.command_mode is CommandMode.THRUST:
-            return Command(CommandMode.THRUST, att.roll, att.pitch, yaw_rate, att.thrust, math.nan)
+            thrust = att.thrust
+            if self.motor_lag is not None:
+                thrust = self.motor_lag.command(thrust, f_max)
+            if track and thrust >= f_max:
+                self.stats.thrust_limited += 1
+            return Command(CommandMode.THRUST, att.roll, att.pitch, yaw_rate, thrust, math.nan)
         return Command(CommandMode.ZDISTANCE, att.roll, att.pitch, yaw_rate, math.nan, ref_z)
 
     def _calibrate_thrust(self) -> None:
@@ -346,6 +393,7 @@ class FlightLoop:
             [r.velocity[2] for r in hold],
             1.0 - 2.0 * (q[:, 0] ** 2 + q[:, 1] ** 2),
             self.mission.limits.mass_kg,
+            motor_tau_s=self.mission.vehicle.motor_lag_s,
         )
         self.thrust_calibration = cal
         if cal.status is CalibrationStatus.INSUFFICIENT:
@@ -356,6 +404,8 @@ class FlightLoop:
             )
             return
         self.driver.scale_thrust_map(cal.scale)
+        self.thrust_map = self.thrust_map.with_scale(cal.scale)
+        self._ceiling_told = False  # the ceiling moved with the scale
         level = "info" if cal.status is CalibrationStatus.OK else "warning"
         self._event(
             level,
@@ -498,11 +548,14 @@ class FlightLoop:
                     outputs = runner.step(states, action.plan.row(action.k))
                 if self._calibrate and action.mode is Mode.TRACK:
                     self._calibrate_thrust()
+                if not self._ceiling_told:
+                    self._tell_ceiling()
                 plan, k = action.plan, action.k
                 command = self._command(
                     dict(zip(self.controlled, outputs, strict=True)),
                     pose,
                     float(plan.positions[k, 2]),
+                    track=action.mode is Mode.TRACK,
                 )
                 axes_steps = tuple(
                     AxisStep(
@@ -790,4 +843,8 @@ def run_mission(
         battery_v=loop.battery.value,
         final_mode=state.mode.value,
         thrust_calibration=loop.thrust_calibration,
+        thrust_limit_n=loop.thrust_limit_n()
+        if mission.command_mode is CommandMode.THRUST
+        else math.nan,
+        motor_lag_gain=loop.motor_lag.gain if loop.motor_lag is not None else math.nan,
     )

@@ -24,6 +24,7 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Protocol
 
+from groundstation.core.command import CommandMode
 from groundstation.core.errors import FlightError, UserInputError
 from groundstation.flight.loop import FlightResult, StatusSnapshot
 from groundstation.metrics import RunMetrics
@@ -116,6 +117,16 @@ def flight_metrics(mission: Mission, result: FlightResult, *, uri: str) -> RunMe
             "raw_scale": None if math.isnan(cal.raw_scale) else cal.raw_scale,
             "window_s": cal.window_s,
             "samples": cal.samples,
+        }
+    if mission.command_mode is CommandMode.THRUST:
+        v = mission.vehicle
+        extra["thrust"] = {
+            "limit_n": result.thrust_limit_n,
+            "limited_track_ticks": result.stats.thrust_limited,
+            "motor_lag_s": v.motor_lag_s,
+            "motor_lag_compensation": None
+            if math.isnan(result.motor_lag_gain)
+            else {"target_s": v.motor_lag_target_s, "gain": result.motor_lag_gain},
         }
     return metrics_from_records(
         result.records,

@@ -27,7 +27,12 @@ from groundstation.core.command import CommandMode
 from groundstation.core.constants import Z_ORIGIN_HEIGHT
 from groundstation.core.errors import MissionError, UserInputError
 from groundstation.mission.messages import describe, show
-from groundstation.mission.schema import FORMAT_VERSION, ControllerSection, MissionFile
+from groundstation.mission.schema import (
+    FORMAT_VERSION,
+    ControllerSection,
+    MissionFile,
+    VehicleSection,
+)
 from groundstation.mission.values import (
     ControllerSpec,
     FailsafeSpec,
@@ -73,6 +78,16 @@ def _toml(text: str, source: str) -> dict[str, Any]:
         ) from None
 
 
+def _vehicle(v: VehicleSection) -> VehicleSpec:
+    return VehicleSpec(
+        thrust_map=v.thrust_map,
+        calibrate_thrust=v.calibrate_thrust,
+        motor_lag_s=v.resolved_motor_lag_s,
+        compensate_motor_lag=v.compensate_motor_lag,
+        motor_lag_target_s=v.motor_lag_target_s,
+    )
+
+
 def _controller(c: ControllerSection) -> ControllerSpec:
     return ControllerSpec(
         kind=c.kind, options=c.options.to_options(c.preset), latency_s=c.options.latency_s
@@ -113,7 +128,7 @@ def _vehicle_plans(f: MissionFile, base: Mission) -> tuple[VehiclePlan, ...]:
             trajectory=trajectory,
             controller=_controller(v.controller) if v.controller is not None else base.controller,
             takeoff=replace(base.takeoff, start=start),
-            vehicle=VehicleSpec(thrust_map=v.thrust_map, calibrate_thrust=v.calibrate_thrust),
+            vehicle=_vehicle(v),
         )
         plans.append(VehiclePlan(name=v.name, ground=ground, mission=mission))
     return tuple(plans)
@@ -164,9 +179,7 @@ def to_mission(f: MissionFile, *, text: str = "", source: str = "<string>") -> M
             geofence_margin_m=fs.geofence_margin_m,
             blind_landing_s=fs.blind_landing_s,
         ),
-        vehicle=VehicleSpec(
-            thrust_map=f.vehicle.thrust_map, calibrate_thrust=f.vehicle.calibrate_thrust
-        ),
+        vehicle=_vehicle(f.vehicle),
         source_text=text,
         source_path=source,
     )

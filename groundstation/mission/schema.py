@@ -47,8 +47,10 @@ from groundstation.control.controller import (
 )
 from groundstation.control.latency import MAX_LATENCY_S
 from groundstation.control.model import TS, WeightPreset
+from groundstation.control.motor_lag import MOTOR_LAG_TARGET_S
 from groundstation.core.command import CommandMode, ThrustMap
 from groundstation.core.constants import GRAVITY
+from groundstation.core.thrust_map import identified_motor_lag
 from groundstation.trajectory import (
     Trajectory,
     VelocityReference,
@@ -398,7 +400,10 @@ class LimitsSection(_Table):
         default=30.0, description="[deg] |roll|, |pitch| of every command"
     )
     max_thrust_n: Annotated[float, _number(0.1, 1.0)] = Field(
-        default=0.6, description="[N] collective thrust of every command, above the weight m g"
+        default=0.44,
+        description="[N] collective thrust of every command, above the weight m g; default "
+        "the stock Crazyflie 2.1+'s ceiling (60000 counts of 0.12 N per motor); the flight "
+        "never commands more than the vehicle's ceiling through its thrust map",
     )
     mass_kg: Annotated[float, _number(0.01, 0.2, lo_open=True)] = Field(
         default=0.032, description="[kg] used by the cascade F_T = m (a_z + g)"
@@ -457,6 +462,42 @@ class VehicleSection(_Table):
         description="scale the thrust map from the take-off hold (thrust mode; bounded, "
         "logged, in the summary); false keeps the map as it is",
     )
+    motor_lag_s: Annotated[float, _number(0.0, 1.0)] | None = Field(
+        default=None,
+        description="[s] the vehicle's first-order thrust lag (command to collective thrust), "
+        "used by the hold calibration and the lag compensation; default the identified lag "
+        "of the map's propellers (0.126 s 2.1+, 0.090 s upgrade kit)",
+    )
+    compensate_motor_lag: StrictBool = Field(
+        True,
+        description="thrust mode: lead the thrust command so that the thrust follows the "
+        "cascade's through motor_lag_target_s instead of motor_lag_s; false sends it as it is",
+    )
+    motor_lag_target_s: Annotated[float, _number(0.0, 0.5)] = Field(
+        default=MOTOR_LAG_TARGET_S,
+        description="[s] the thrust lag the compensation makes of the motors' (at most "
+        "motor_lag_s; 0 = dead-beat)",
+    )
+
+    @model_validator(mode="after")
+    def _target_within_lag(self) -> VehicleSection:
+        lag = self.resolved_motor_lag_s
+        if self.compensate_motor_lag and self.motor_lag_target_s > lag:
+            raise PydanticCustomError(
+                "lag_target",
+                "motor_lag_target_s = {t} s is above the motor lag {lag} s: the compensation "
+                "would slow the thrust down; lower motor_lag_target_s to at most {lag} s or set "
+                "compensate_motor_lag = false",
+                {"t": self.motor_lag_target_s, "lag": f"{lag:.4g}"},
+            )
+        return self
+
+    @property
+    def resolved_motor_lag_s(self) -> float:
+        """[s] ``motor_lag_s``, or the identified lag of the map's propellers."""
+        if self.motor_lag_s is not None:
+            return self.motor_lag_s
+        return identified_motor_lag(self.thrust_map)
 
 
 class VehicleEntry(VehicleSection):

@@ -15,7 +15,9 @@ from numpy.typing import NDArray
 
 from groundstation.control.controller import ControllerKind, ControllerOptions
 from groundstation.control.model import TS
+from groundstation.control.motor_lag import MOTOR_LAG_TARGET_S
 from groundstation.core.command import CommandMode, ThrustMap
+from groundstation.core.constants import CRAZYFLOW_MOTOR_TAU
 from groundstation.trajectory import Trajectory, TrajectoryKind, VelocityReference
 
 AXES = ("x", "y", "z")
@@ -142,6 +144,9 @@ class VehicleSpec:
 
     thrust_map: ThrustMap = ThrustMap.COMPENSATED_21P  # how a thrust command becomes thrust
     calibrate_thrust: bool = True  # scale the map from the take-off hold (thrust mode)
+    motor_lag_s: float = CRAZYFLOW_MOTOR_TAU["2.1+"]  # [s] thrust lag, command → thrust
+    compensate_motor_lag: bool = True  # lead the thrust command over the lag (thrust mode)
+    motor_lag_target_s: float = MOTOR_LAG_TARGET_S  # [s] the lag the compensation leaves
 
 
 @dataclass(frozen=True)
