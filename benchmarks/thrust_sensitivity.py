@@ -75,6 +75,10 @@ def variants(thrust_mode: bool) -> list[Variant]:
         if thrust_mode:
             out.append(Variant(f"thrust_scale={k}, no calibration", q, stock, False))
             out.append(Variant(f"thrust_scale={k}, no lag compensation", q, stock, True, False))
+            if k < 1.0:
+                out.append(
+                    Variant(f"thrust_scale={k}, neither", q, stock, False, compensate_lag=False)
+                )
     return out
 
 

@@ -25,10 +25,10 @@ MISSION = Path("missions/lab_lemniscate_eic.toml")
 runner = CliRunner()
 
 
-def _fly(tmp_path: Path, name: str, uri: str, *extra: str):
+def _fly(tmp_path: Path, name: str, uri: str, *extra: str, mission: Path = MISSION):
     metrics, log = tmp_path / f"{name}.json", tmp_path / f"{name}.mcap"
     res = runner.invoke(
-        app, ["fly", str(MISSION), "--uri", uri, "--metrics", str(metrics), "--log", str(log),
+        app, ["fly", str(mission), "--uri", uri, "--metrics", str(metrics), "--log", str(log),
               *extra],
     )  # fmt: skip
     return res, metrics, log
@@ -50,7 +50,14 @@ def test_fly_onboard_matches_the_ground_station_eic_flight(tmp_path) -> None:
     assert len(c) == 3000 and np.all(np.float16(c) == c) and np.any(c > 0.0)
     assert runner.invoke(app, ["logs", "verify", str(log)]).exit_code == 0
 
-    res, metrics, _ = _fly(tmp_path, "gs", "mock://12?lockstep=1")
+    # The same law on the ground: the export has no motor-lag lead (docs/onboard.md).
+    same_law = tmp_path / "gs.toml"
+    same_law.write_text(
+        MISSION.read_text().replace(
+            "[trajectory]", "[vehicle]\ncompensate_motor_lag = false\n\n[trajectory]", 1
+        )
+    )
+    res, metrics, _ = _fly(tmp_path, "gs", "mock://12?lockstep=1", mission=same_law)
     assert res.exit_code == 0, res.output
     gs = json.loads(metrics.read_text())
     print(
