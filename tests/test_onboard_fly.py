@@ -130,3 +130,93 @@ def test_a_firmware_without_the_app_is_refused_with_the_fix() -> None:
     text = str(err.value)
     assert "gsic.run" in text and "gsic.k" in text
     assert "groundstation onboard export" in text and "flash" in text
+
+
+class _App:
+    """The app as OnboardTrack sees it: the last logged step, and gsic.run writes."""
+
+    def __init__(self) -> None:
+        self.sample = None
+        self.writes: list[int] = []
+        self.seq = 0
+
+    def log(self, t: float, k: int) -> None:
+        from groundstation.drivers.onboard_app import OnboardSample
+
+        self.seq += 1
+        self.sample = OnboardSample(t, k, (1.0, 2.0, 3.0), (0.5, 0.0, 0.25), 0b100, self.seq)
+
+    def latest(self):
+        return self.sample
+
+    def start(self, *, confirm: bool = False) -> None:
+        self.writes.append(1)
+
+    def stop(self) -> None:
+        self.writes.append(0)
+
+
+def test_the_track_delegate_waits_for_the_vehicle_follows_it_and_lets_go() -> None:
+    from groundstation.control.controller import ControlStatus
+    from groundstation.flight.machine import Action, ActionKind, FlightState, Mode
+    from groundstation.flight.onboard import OnboardError, OnboardTrack
+    from groundstation.flight.phases import Phase, build_plan
+
+    def seg(phase, n):
+        return (phase, np.zeros((n, 3)), np.zeros((n, 3)))
+
+    plan = build_plan([seg(Phase.GOTO, 10), seg(Phase.TRACK, 20), seg(Phase.LAND, 5)], 3)
+    clock = type("C", (), {"t": 0.0, "now": lambda self: self.t})()
+    app = _App()
+    app.log(0.0, 3000)  # k left from an earlier track: not a start
+    track = OnboardTrack(type("R", (), {"axes": ()})(), app, clock, stall_s=0.25)
+    events: list[str] = []
+    track.bind(lambda level, text: events.append(text))
+
+    def fly(mode, k, new_plan=False, p=plan):
+        return Action(ActionKind.FLY, mode, plan=p, k=k, new_plan=new_plan)
+
+    def state(mode, k):
+        return FlightState(mode=mode, mission=None, plan=plan, k=k)  # type: ignore[arg-type]
+
+    assert track.outputs(fly(Mode.TRANSIT, 8)) is None and app.writes == []
+    assert track.outputs(fly(Mode.TRANSIT, 9)) is None and app.writes == [1]  # last hold sample
+    clock.t = 0.01
+    assert track.ticks(state(Mode.TRANSIT, 9), 1) == 0  # holds until the vehicle flies
+    app.log(0.02, 3000)
+    assert track.ticks(state(Mode.TRANSIT, 9), 1) == 0  # a new packet, the same old k
+    app.log(0.03, 2)  # the vehicle flew samples 0 and 1
+    assert track.ticks(state(Mode.TRANSIT, 9), 1) == 2  # to track sample 1 (plan sample 11)
+    assert track.ticks(state(Mode.TRACK, 11), 1) == 1  # then the clock paces the machine
+    out = track.outputs(fly(Mode.TRACK, 11))
+    assert [o.u for o in out] == [1.0, 2.0, 3.0] and [o.c for o in out] == [0.5, 0.0, 0.25]
+    assert [o.status for o in out][2] is ControlStatus.FALLBACK
+    clock.t = 0.2
+    track.outputs(fly(Mode.TRACK, 12))  # no new step for 0.17 s: still within 0.25 s
+    clock.t = 0.3
+    with pytest.raises(OnboardError, match="no new step"):
+        track.outputs(fly(Mode.TRACK, 13))
+    assert app.writes == [1, 0]  # let go before the controller failure lands it
+    landing = build_plan([seg(Phase.LAND, 5)], 1)
+    assert track.outputs(fly(Mode.LAND, 0, new_plan=True, p=landing)) is None
+    assert track.outputs(fly(Mode.TRANSIT, 9)) is None and app.writes == [1, 0]  # once only
+    assert any("flies the track, sample 1" in e for e in events)
+
+
+def test_the_track_delegate_lets_go_when_the_vehicle_never_starts() -> None:
+    from groundstation.flight.machine import Action, ActionKind, Mode
+    from groundstation.flight.onboard import OnboardError, OnboardTrack
+    from groundstation.flight.phases import Phase, build_plan
+
+    plan = build_plan(
+        [(Phase.GOTO, np.zeros((10, 3)), np.zeros((10, 3))),
+         (Phase.TRACK, np.zeros((20, 3)), np.zeros((20, 3)))], 3,
+    )  # fmt: skip
+    clock = type("C", (), {"t": 0.0, "now": lambda self: self.t})()
+    app = _App()
+    track = OnboardTrack(type("R", (), {"axes": ()})(), app, clock, stall_s=0.25)
+    track.outputs(Action(ActionKind.FLY, Mode.TRANSIT, plan=plan, k=9))
+    clock.t = 1.01
+    with pytest.raises(OnboardError, match="did not start"):
+        track.outputs(Action(ActionKind.FLY, Mode.TRANSIT, plan=plan, k=9))
+    assert app.writes == [1, 0]
