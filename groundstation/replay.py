@@ -15,6 +15,12 @@ Entities (timeline ``time``: seconds since the start of the run):
   and ``command/{thrust [N] | z [m]}``, ``events`` (text log), ``run`` (the
   metadata and mission as a document).
 
+Several vehicles (a log with ``run`` ``vehicles``): one scene, each vehicle ``v`` under
+``world/<v>/`` (``cf``, ``cf/body``, ``trail`` in its own colour, ``reference_path``,
+``reference_point``) and its series as the last part of the path (``position/x/<v>/flown``,
+``error/x/<v>``, ``interpolation/x/<v>``, ``timing/compute_ms/<v>``, ``command/roll/<v>``…),
+so the views above show all vehicles together.
+
 Everything temporal goes through ``RecordingStream.send_columns``: one call
 per entity, whatever the flight length.
 """
@@ -29,6 +35,7 @@ import rerun as rr
 import rerun.blueprint as rrb
 
 from groundstation.flightlog.reader import FlightLog, StepArrays
+from groundstation.flightlog.writer import EVENT_SOURCE
 
 logger = logging.getLogger(__name__)
 
@@ -64,13 +71,33 @@ def new_recording(log: FlightLog, *, recording_id: str | None = None) -> rr.Reco
     return rec
 
 
-def blueprint(log: FlightLog) -> rrb.Blueprint:
+# one trail colour per vehicle of several (cycled)
+_VEHICLE_COLORS = (
+    (255, 170, 40),
+    (60, 200, 255),
+    (230, 90, 200),
+    (120, 220, 90),
+    (250, 240, 90),
+    (160, 120, 255),
+    (255, 110, 90),
+    (90, 230, 200),
+)
+
+
+def blueprint(log: FlightLog, vehicles: dict[str, FlightLog] | None = None) -> rrb.Blueprint:
     """3D scene and events on the left; position vs reference, c, timing and commands right."""
-    return blueprint_for_axes([a.axis.value for a in log.steps[0].axes] if log.steps else None)
+    steps = next((v.steps for v in vehicles.values() if v.steps), ()) if vehicles else log.steps
+    return blueprint_for_axes(
+        [a.axis.value for a in steps[0].axes] if steps else None,
+        vehicles=tuple(vehicles) if vehicles else (),
+    )
 
 
-def blueprint_for_axes(controlled: list[str] | None = None) -> rrb.Blueprint:
-    """The layout of :func:`blueprint` for the controlled axes (default x, y, z)."""
+def blueprint_for_axes(
+    controlled: list[str] | None = None, vehicles: tuple[str, ...] = ()
+) -> rrb.Blueprint:
+    """The layout of :func:`blueprint` for the controlled axes (default x, y, z); with
+    several ``vehicles``, a trail per vehicle."""
     arrays_axes = controlled or ["x", "y", "z"]
     trail_range = rrb.VisibleTimeRanges(
         [
@@ -84,7 +111,10 @@ def blueprint_for_axes(controlled: list[str] | None = None) -> rrb.Blueprint:
     scene = rrb.Spatial3DView(
         origin="world",
         name="3D: flown trail, reference, pose, geofence",
-        overrides={"world/trail": [rr.Points3D.from_fields(), trail_range]},
+        overrides={
+            path: [rr.Points3D.from_fields(), trail_range]
+            for path in ([f"world/{v}/trail" for v in vehicles] or ["world/trail"])
+        },
     )
     position_views = [
         rrb.TimeSeriesView(origin=f"position/{axis}", name=f"{axis}: flown vs reference [m]")
@@ -139,21 +169,63 @@ def _scalar_series(
     rows[path] = rows.get(path, 0) + int(values.shape[0])
 
 
-def send_log(log: FlightLog, rec: rr.RecordingStream) -> ReplayStats:
-    """Send a whole log to ``rec`` (columnar), statics included."""
+def send_log(
+    log: FlightLog, rec: rr.RecordingStream, vehicles: dict[str, FlightLog] | None = None
+) -> ReplayStats:
+    """Send a whole log to ``rec`` (columnar), statics included; ``vehicles``: a
+    several-vehicle log's per-vehicle reads (``read_flight_log(…, vehicle=name)``)."""
     rows: dict[str, int] = {}
-    a = StepArrays.from_steps(log.steps)
-    k = a.t.shape[0]
-    send_statics(
-        rec,
-        document=_run_document(log),
-        reference_path=a.reference_position if k else None,
-        fence=log.geofence(),
-    )
-    if k:
-        send_steps(rec, a, rows)
-    send_events(rec, [(e.t, e.level, e.text) for e in log.events], rows)
+    if not vehicles:
+        a = StepArrays.from_steps(log.steps)
+        k = a.t.shape[0]
+        send_statics(
+            rec,
+            document=_run_document(log),
+            reference_path=a.reference_position if k else None,
+            fence=log.geofence(),
+        )
+        if k:
+            send_steps(rec, a, rows)
+    else:
+        k = 0
+        send_statics(
+            rec, document=_run_document(log), reference_path=None, fence=log.geofence(), body=False
+        )
+        for j, (name, vlog) in enumerate(vehicles.items()):
+            a = StepArrays.from_steps(vlog.steps)
+            color = _VEHICLE_COLORS[j % len(_VEHICLE_COLORS)]
+            send_vehicle_statics(
+                rec,
+                name,
+                reference_path=a.reference_position if a.t.shape[0] else None,
+                color=color,
+            )
+            if a.t.shape[0]:
+                send_steps(rec, a, rows, vehicle=name, color=color)
+            k += a.t.shape[0]
+    events = [
+        (e.t, e.level, e.text if e.source == EVENT_SOURCE else f"{e.source}: {e.text}")
+        for e in log.events
+    ]
+    send_events(rec, events, rows)
     return ReplayStats(steps=k, events=len(log.events), rows=rows)
+
+
+def send_vehicle_statics(
+    rec: rr.RecordingStream,
+    vehicle: str,
+    *,
+    reference_path: np.ndarray | None,
+    color: tuple[int, int, int],
+) -> None:
+    """One vehicle of several: its reference path (K, 3) [m] and its body, under world/<v>."""
+    if reference_path is not None:
+        rec.log(
+            f"world/{vehicle}/reference_path",
+            rr.LineStrips3D([reference_path], colors=[_REFERENCE], radii=[0.004]),
+            static=True,
+        )
+    _send_body(rec, f"world/{vehicle}/cf/body", color, label=vehicle)
 
 
 def send_statics(
@@ -162,8 +234,10 @@ def send_statics(
     document: str,
     reference_path: np.ndarray | None,
     fence: tuple[np.ndarray, np.ndarray] | None,
+    body: bool = True,
 ) -> None:
-    """World frame, run document, reference path (K, 3) [m], geofence box, vehicle body."""
+    """World frame, run document, reference path (K, 3) [m], geofence box, vehicle body
+    (``body``: one vehicle's, at ``world/cf``)."""
     rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
     rec.log("run", rr.TextDocument(document, media_type="text/markdown"), static=True)
     if reference_path is not None:
@@ -186,9 +260,21 @@ def send_statics(
             ),
             static=True,
         )
+    if body:
+        _send_body(rec, "world/cf/body", (60, 60, 60))
+
+
+def _send_body(
+    rec: rr.RecordingStream, path: str, color: tuple[int, int, int], label: str | None = None
+) -> None:
     rec.log(
-        "world/cf/body",
-        rr.Boxes3D(half_sizes=[(0.046, 0.046, 0.012)], colors=[(60, 60, 60)], fill_mode="solid"),
+        path,
+        rr.Boxes3D(
+            half_sizes=[(0.046, 0.046, 0.012)],
+            colors=[color],
+            fill_mode="solid",
+            labels=[label] if label else None,
+        ),
         rr.Arrows3D(
             vectors=[(0.12, 0, 0), (0, 0.12, 0), (0, 0, 0.12)],
             colors=[(230, 60, 60), (60, 200, 60), (60, 100, 240)],
@@ -199,63 +285,88 @@ def send_statics(
 
 
 def send_steps(
-    rec: rr.RecordingStream, a: StepArrays, rows: dict[str, int], *, styles: bool = True
+    rec: rr.RecordingStream,
+    a: StepArrays,
+    rows: dict[str, int],
+    *,
+    styles: bool = True,
+    vehicle: str | None = None,
+    color: tuple[int, int, int] = _FLOWN,
 ) -> None:
     """The temporal entities of steps ``a`` (one ``send_columns`` per entity); ``rows`` counts.
 
     ``styles``: also log each entity's static styling (once per recording is enough; a
-    live stream sends its later batches without it).
+    live stream sends its later batches without it). ``vehicle``: one of several (its
+    entities under ``world/<vehicle>/`` and its series ending in ``/<vehicle>``), its
+    trail in ``color``.
     """
     times = _time_column(a.t)
     k = a.t.shape[0]
+    world = "world" if vehicle is None else f"world/{vehicle}"
+
+    def tagged(path: str, leaf: str = "") -> str:
+        """``path[/leaf]``, with the vehicle's name before the leaf (or at the end)."""
+        base = path if vehicle is None else f"{path}/{vehicle}"
+        return f"{base}/{leaf}" if leaf else base
+
     rec.send_columns(
-        "world/cf",
+        f"{world}/cf",
         indexes=[times],
         columns=rr.Transform3D.columns(translation=a.position, quaternion=a.quaternion),
     )
-    rows["world/cf"] = rows.get("world/cf", 0) + k
+    rows[f"{world}/cf"] = rows.get(f"{world}/cf", 0) + k
     if styles:
-        rec.log("world/trail", rr.Points3D.from_fields(colors=[_FLOWN], radii=[0.008]), static=True)
         rec.log(
-            "world/reference_point",
+            f"{world}/trail", rr.Points3D.from_fields(colors=[color], radii=[0.008]), static=True
+        )
+        rec.log(
+            f"{world}/reference_point",
             rr.Points3D.from_fields(colors=[(40, 200, 255)], radii=[0.02]),
             static=True,
         )
     rec.send_columns(
-        "world/trail", indexes=[times], columns=rr.Points3D.columns(positions=a.position)
+        f"{world}/trail", indexes=[times], columns=rr.Points3D.columns(positions=a.position)
     )
-    rows["world/trail"] = rows.get("world/trail", 0) + k
+    rows[f"{world}/trail"] = rows.get(f"{world}/trail", 0) + k
     rec.send_columns(
-        "world/reference_point",
+        f"{world}/reference_point",
         indexes=[times],
         columns=rr.Points3D.columns(positions=a.reference_position),
     )
-    rows["world/reference_point"] = rows.get("world/reference_point", 0) + k
+    rows[f"{world}/reference_point"] = rows.get(f"{world}/reference_point", 0) + k
+    who = "" if vehicle is None else f"{vehicle} "
 
     def series(path: str, values: np.ndarray, name: str, color: tuple[int, int, int]) -> None:
-        _scalar_series(rec, path, times, values, name=name, color=color, rows=rows, styles=styles)
+        _scalar_series(
+            rec, path, times, values, name=who + name, color=color, rows=rows, styles=styles
+        )
 
     for j, axis in enumerate("xyz"):
-        series(f"position/{axis}/flown", a.position[:, j], f"{axis} flown", _FLOWN)
+        series(tagged(f"position/{axis}", "flown"), a.position[:, j], f"{axis} flown", color)
         series(
-            f"position/{axis}/reference",
+            tagged(f"position/{axis}", "reference"),
             a.reference_position[:, j],
             f"{axis} reference",
             _REFERENCE,
         )
         series(
-            f"error/{axis}",
+            tagged(f"error/{axis}"),
             a.position[:, j] - a.reference_position[:, j],
             f"{axis} error",
             _AXIS_COLORS[axis],
         )
     for j, axis in enumerate(a.axes):
-        color = _AXIS_COLORS.get(axis, (200, 200, 200))
-        series(f"interpolation/{axis}", a.c[:, j], f"c {axis}", color)
-        series(f"input/{axis}", a.u[:, j], f"u {axis}", color)
-        series(f"timing/solve_ms/{axis}", a.solve_time_s[:, j] * 1e3, f"solve {axis}", color)
-    series("timing/compute_ms", a.compute_s * 1e3, "step compute", (240, 240, 240))
-    series("timing/period_ms", a.period_s * 1e3, "loop period", (150, 110, 220))
+        axis_color = _AXIS_COLORS.get(axis, (200, 200, 200))
+        series(tagged(f"interpolation/{axis}"), a.c[:, j], f"c {axis}", axis_color)
+        series(tagged(f"input/{axis}"), a.u[:, j], f"u {axis}", axis_color)
+        series(
+            tagged(f"timing/solve_ms/{axis}"),
+            a.solve_time_s[:, j] * 1e3,
+            f"solve {axis}",
+            axis_color,
+        )
+    series(tagged("timing/compute_ms"), a.compute_s * 1e3, "step compute", (240, 240, 240))
+    series(tagged("timing/period_ms"), a.period_s * 1e3, "loop period", (150, 110, 220))
     sent = a.has_command
     if np.any(sent):
         cmd_times = _time_column(a.t[sent])
@@ -268,10 +379,10 @@ def send_steps(
                 continue  # thrust in zdistance mode, z in thrust mode
             _scalar_series(
                 rec,
-                f"command/{name}",
+                tagged(f"command/{name}"),
                 cmd_times,
                 column,
-                name=name,
+                name=who + name,
                 color=colors[j],
                 rows=rows,
                 styles=styles,

@@ -172,10 +172,14 @@ def test_bad_vehicles_exit_2_naming_the_field(tmp_path, extra, field):
     assert field in result.output
 
 
-def test_fly_refuses_a_several_vehicle_mission_before_connecting(tmp_path):
-    result = CliRunner().invoke(app, ["fly", str(_write(tmp_path, GOOD))])
+def test_fly_wants_one_uri_per_vehicle_or_none(tmp_path):
+    log = tmp_path / "f.mcap"
+    result = CliRunner().invoke(
+        app, ["fly", str(_write(tmp_path, GOOD)), "--uri", "mock://0", "--log", str(log)]
+    )
     assert result.exit_code == 2
-    assert "2 vehicles" in result.output
+    assert "--uri given 1 times for the 2 vehicles" in result.output
+    assert not log.exists()
 
 
 def test_fly_checks_separation_before_connecting(tmp_path):

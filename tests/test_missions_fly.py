@@ -22,7 +22,10 @@ from groundstation.metrics import METRICS_JSON_KEYS
 from groundstation.mission import load_mission
 
 ROOT = Path(__file__).resolve().parent.parent
-MISSIONS = sorted((ROOT / "missions").glob("*.toml"))
+# The single-vehicle missions (the [[vehicles]] ones fly in tests/test_swarm_flight.py).
+MISSIONS = sorted(
+    p for p in (ROOT / "missions").glob("*.toml") if "[[vehicles]]" not in p.read_text()
+)
 LOCKSTEP = "mock://0?lockstep=1"
 
 

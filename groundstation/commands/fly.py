@@ -52,8 +52,19 @@ def fly_command(
         Path | None, typer.Option(help="Write the track-phase metrics JSON (same as sim).")
     ] = None,
     parallel: Annotated[
-        bool, typer.Option(help="Step the axis controllers in a persistent process pool.")
+        bool,
+        typer.Option(help="One vehicle: step its axis controllers in a persistent process pool."),
     ] = False,
+    pool: Annotated[
+        bool | None,
+        typer.Option(
+            "--pool/--serial",
+            help="Several vehicles ([[vehicles]]): their controllers in a persistent process "
+            "pool (one worker per core, whole vehicles each) or serially; default the "
+            "mission's swarm.executor (auto: docs/flight.md#several-vehicles).",
+            show_default=False,
+        ),
+    ] = None,
     recover_crash: Annotated[
         bool,
         typer.Option(
@@ -129,6 +140,7 @@ def fly_command(
         bind=bind,
         ports={"--web-port": web_port, "--grpc-port": grpc_port, "--foxglove-port": foxglove_port},
         onboard=onboard,
+        pool=pool,
     )
 
 
@@ -146,6 +158,7 @@ def _fly(
     bind: str = "127.0.0.1",
     ports: dict[str, int] | None = None,
     onboard: bool = False,
+    pool: bool | None = None,
 ) -> None:
     import tempfile
 
@@ -153,6 +166,28 @@ def _fly(
 
     setup = prepare_flight(mission_path, uris, log_path=log_path, log_dir=log_dir)
     m, uri = setup.mission, setup.uri
+    if m.vehicles:
+        unsupported = [
+            name
+            for name, given in (
+                ("--parallel", parallel),
+                ("--recover-crash", recover_crash),
+                ("--view", view is not None),
+                ("--onboard", onboard),
+            )
+            if given
+        ]
+        if unsupported:
+            raise UserInputError(
+                f"{', '.join(unsupported)}: not for a mission with several vehicles "
+                f"({len(m.vehicles)} in {m.name!r}); use --pool/--serial for where their "
+                "controllers run"
+            )
+    elif pool is not None:
+        raise UserInputError(
+            f"--{'pool' if pool else 'serial'} is for missions with several vehicles; "
+            f"{m.name!r} flies one: use --parallel for its axis pool"
+        )
     if metrics_path is not None:
         if metrics_path.is_dir():
             raise UserInputError(
@@ -164,6 +199,11 @@ def _fly(
                 "create it or choose another path"
             )
     live_view = _check_view(view, bind, ports or {})
+    if m.vehicles:
+        from rich.console import Console
+
+        _fly_swarm(setup, metrics_path, pool, realtime, Console(stderr=True), Console())
+        return
     with tempfile.TemporaryDirectory(prefix="gs-onboard-") as export_dir:
         design = None
         if onboard:
@@ -249,6 +289,53 @@ def _fly_and_report(
     if run.live_stats is not None:
         out.print(run.live_stats.describe(), highlight=False, soft_wrap=True)
     out.print(f"log: {setup.log_path}", highlight=False, soft_wrap=True)
+    if metrics_path is not None:
+        from groundstation.commands.common import write_json
+
+        write_json(metrics_path, run.document, what="metrics file")
+    run.raise_for_outcome()
+
+
+def _fly_swarm(
+    setup: Any, metrics_path: Path | None, pool: bool | None, realtime: bool, console: Any, out: Any
+) -> None:
+    from groundstation.commands.summary import summary_lines, summary_table
+    from groundstation.flight.mission_run import fly_swarm_mission
+
+    m = setup.mission
+
+    def say(text: str) -> None:
+        console.print(text, highlight=False, soft_wrap=True)
+
+    run = fly_swarm_mission(
+        setup,
+        executor=None if pool is None else ("pool" if pool else "serial"),
+        realtime=realtime,
+        on_phase=lambda name: console.print(
+            f"[{m.name}] phase {name}", markup=False, highlight=False
+        ),
+        notify=say,
+    )
+    r = run.result
+    for v, res, mm in zip(m.vehicles, r.results, run.metrics, strict=True):
+        out.print(summary_table(v.mission, res, mm))
+        for line in summary_lines(res, mm)[:2]:
+            out.print(f"{v.name}: {line}", highlight=False, soft_wrap=True)
+    s = run.summary
+    c, j = s["tick_compute_ms"], s["jitter_ms"]
+    for line in (
+        f"mission: {s['vehicles']} vehicles, {'completed' if s['completed'] else 'ended early'}"
+        + (f" (all landed: {s['swarm_failsafe']})" if s["swarm_failsafe"] else ""),
+        f"controllers: {s['executor']}" + (f", {s['workers']} workers" if s["workers"] else ""),
+        f"track phase: N_s = {s['control_actions']} control actions sent (all vehicles), "
+        f"ISE {s['ISE']:.4f}, E {s['E']:.2f}, J {s['J']:.3f} (sums)",
+        f"loop: {s['ticks']} ticks, {s['overruns']} overruns, {s['skipped_deadlines']} "
+        f"deadlines skipped; compute per tick (all vehicles): median {c['median']:.3f} ms, "
+        f"p99 {c['p99']:.3f} ms, max {c['max']:.3f} ms; period error median "
+        f"{j['median']:.3f} ms, p99 {j['p99']:.3f} ms, max {j['max']:.3f} ms",
+        f"log: {setup.log_path}",
+    ):
+        out.print(line, highlight=False, soft_wrap=True)
     if metrics_path is not None:
         from groundstation.commands.common import write_json
 

@@ -12,6 +12,7 @@ import typer
 
 from groundstation.commands.common import handle_errors
 from groundstation.core.errors import LogFileError, UserInputError
+from groundstation.flightlog.writer import EVENT_SOURCE
 
 logger = logging.getLogger(__name__)
 
@@ -26,13 +27,14 @@ LogArg = Annotated[Path, typer.Argument(help="An MCAP flight log, e.g. logs/flig
 _METRIC_KEYS = ("steps", "duration_s", "J", "ISE", "E", "control_actions", "overruns")
 
 
-def metrics_of_log(log: Any, *, name: str = "the log") -> Any:
-    """RunMetrics recomputed from a FlightLog's steps, with the run metadata it recorded."""
+def metrics_of_log(log: Any, *, name: str = "the log", vehicle: str | None = None) -> Any:
+    """RunMetrics recomputed from a FlightLog's steps, with the run metadata it recorded
+    (``vehicle``: one vehicle's steps of a several-vehicle log, with its own metadata)."""
     from groundstation.control.model import WeightPreset
     from groundstation.flightlog.limits import bounded_float
     from groundstation.metrics import metrics_from_records
 
-    run = log.run
+    run = log.run if vehicle is None else {**log.run, **log.metadata.get(f"vehicle.{vehicle}", {})}
     omega = bounded_float(run.get("omega", "nan"), where=f"{name}: metadata run.omega")
     preset = run.get("preset", WeightPreset.AS_FLOWN.value)
     if preset not in {p.value for p in WeightPreset}:
@@ -54,7 +56,9 @@ def metrics_of_log(log: Any, *, name: str = "the log") -> Any:
     )
 
 
-def recorded_metrics(log: Any, *, name: str = "the log") -> dict[str, Any] | None:
+def recorded_metrics(
+    log: Any, *, name: str = "the log", vehicle: str | None = None
+) -> dict[str, Any] | None:
     """The metrics JSON the run stored at its end (metadata record ``metrics``), if any.
 
     Two layouts are read: the whole document under key ``json``
@@ -63,10 +67,11 @@ def recorded_metrics(log: Any, *, name: str = "the log") -> dict[str, Any] | Non
     """
     from groundstation.flightlog.limits import bounded_json
 
-    record = log.metadata.get("metrics")
+    record_name = "metrics" if vehicle is None else f"metrics.{vehicle}"
+    record = log.metadata.get(record_name)
     if not record:
         return None
-    where = f"{name}: metadata metrics"
+    where = f"{name}: metadata {record_name}"
     if "json" in record:
         value = bounded_json(record["json"], where=f"{where}.json")
     else:
@@ -126,10 +131,28 @@ def info(
         "metrics": metrics,
         "recorded_metrics_match": None if recorded is None else not diffs,
     }
+    per_vehicle = {}
+    for v in log.vehicles:  # several vehicles: each one's steps and metrics
+        vlog = read_flight_log(log_path, allow_damaged=True, vehicle=v)
+        vm = metrics_of_log(vlog, name=str(log_path), vehicle=v).to_json() if vlog.steps else None
+        vrec = recorded_metrics(vlog, name=str(log_path), vehicle=v)
+        vdiffs = _compare(vm, vrec) if vm is not None and vrec else []
+        per_vehicle[v] = (vlog, vm, vrec, vdiffs)
+    if per_vehicle:
+        out["vehicles"] = {
+            v: {
+                "steps": len(vlog.steps),
+                "duration_s": vlog.duration_s,
+                "incomplete_steps": vlog.incomplete_steps,
+                "metrics": vm,
+                "recorded_metrics_match": None if vrec is None else not vdiffs,
+            }
+            for v, (vlog, vm, vrec, vdiffs) in per_vehicle.items()
+        }
     if as_json:
         typer.echo(json.dumps(out, indent=2, default=_json_default))
     else:
-        _print_info(log_path, log, out, metrics, recorded, diffs)
+        _print_info(log_path, log, out, metrics, recorded, diffs, per_vehicle)
     if not log.complete:
         typer.secho(
             f"{log_path} is damaged or cut off ({log.damage}); shown: its intact part. "
@@ -147,17 +170,30 @@ def _print_info(
     metrics: dict[str, Any] | None,
     recorded: dict[str, Any] | None,
     diffs: list[str],
+    per_vehicle: dict[str, Any],
 ) -> None:
     typer.echo(f"{log_path}  ({out['size_bytes'] / 1e6:.2f} MB, {log.library})")
     run = log.run
     shown = [run.get(k, "") for k in ("mission", "controller", "command_mode", "uri")]
     if any(shown):
         typer.echo("run: " + " · ".join(v[:80] for v in shown if v))
-    typer.echo(
-        f"duration {log.duration_s:.2f} s, {len(log.steps)} steps, {len(log.events)} events"
-        + (f", {log.incomplete_steps} incomplete steps" if log.incomplete_steps else "")
-    )
-    _print_metrics(metrics, recorded, diffs)
+    if not per_vehicle:
+        typer.echo(
+            f"duration {log.duration_s:.2f} s, {len(log.steps)} steps, {len(log.events)} events"
+            + (f", {log.incomplete_steps} incomplete steps" if log.incomplete_steps else "")
+        )
+    else:
+        typer.echo(f"{len(log.events)} events")
+    if per_vehicle:
+        typer.echo(f"{len(per_vehicle)} vehicles: {', '.join(per_vehicle)}")
+        for v, (vlog, vm, vrec, vdiffs) in per_vehicle.items():
+            typer.echo(
+                f"vehicle {v}: duration {vlog.duration_s:.2f} s, {len(vlog.steps)} steps"
+                + (f", {vlog.incomplete_steps} incomplete steps" if vlog.incomplete_steps else "")
+            )
+            _print_metrics(vm, vrec, vdiffs)
+    else:
+        _print_metrics(metrics, recorded, diffs)
     typer.echo("topics:")
     for t in log.topics:
         typer.echo(f"  {t.topic:<16} {t.messages:>8}  {t.schema}")
@@ -166,7 +202,8 @@ def _print_info(
     for a in log.attachments:
         typer.echo(f"attachment: {a.name} ({a.media_type}, {len(a.data)} bytes)")
     for e in log.events[:20]:
-        typer.echo(f"  event t={e.t:8.3f} s [{e.level}] {e.text}")
+        who = "" if e.source == EVENT_SOURCE else f"{e.source}: "
+        typer.echo(f"  event t={e.t:8.3f} s [{e.level}] {who}{e.text}")
     if len(log.events) > 20:
         typer.echo(f"  … {len(log.events) - 20} more events")
 

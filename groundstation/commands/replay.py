@@ -91,7 +91,9 @@ def replay(
             fg=typer.colors.YELLOW,
             err=True,
         )
-    _send(log, save, spawn, bind, grpc_port, web_port, serve_seconds, t0)
+    # several vehicles: each one's steps, all in one scene
+    vehicles = {v: read_flight_log(log_path, allow_damaged=True, vehicle=v) for v in log.vehicles}
+    _send(log, save, spawn, bind, grpc_port, web_port, serve_seconds, t0, vehicles)
     if not log.complete:
         typer.secho(
             f"{log_path} was damaged: only its intact part was replayed (exit 1); "
@@ -111,15 +113,16 @@ def _send(
     web_port: int,
     serve_seconds: float | None,
     t0: float,
+    vehicles: dict[str, FlightLog] | None = None,
 ) -> None:
     from groundstation import replay as rp
 
     rec = rp.new_recording(log)
-    bp = rp.blueprint(log)
+    bp = rp.blueprint(log, vehicles)
     if save is not None:
         save.parent.mkdir(parents=True, exist_ok=True)
         rec.save(save, default_blueprint=bp)
-        stats = rp.send_log(log, rec)
+        stats = rp.send_log(log, rec, vehicles)
         rec.flush()
         rec.disconnect()
         typer.echo(
@@ -129,7 +132,7 @@ def _send(
         return
     if spawn:
         rec.spawn(default_blueprint=bp)
-        stats = rp.send_log(log, rec)
+        stats = rp.send_log(log, rec, vehicles)
         rec.flush()
         typer.echo(f"sent {stats.steps} steps to the Rerun viewer")
         return
@@ -142,7 +145,7 @@ def _send(
     with tempfile.TemporaryDirectory(prefix="gs-replay-") as tmp:
         rrd = Path(tmp) / "replay.rrd"
         rec.save(rrd, default_blueprint=bp)
-        stats = rp.send_log(log, rec)
+        stats = rp.send_log(log, rec, vehicles)
         rec.flush()
         rec.disconnect()
         cmd = [

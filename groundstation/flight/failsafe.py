@@ -47,6 +47,7 @@ class FailsafeReason(str, Enum):
     VEHICLE = "vehicle-state"  # the Crazyflie's supervisor: tumbled, locked, crashed
     NO_CLIMB = "no-climb"  # the take-off did not climb within its bound
     ON_FLOOR = "on-floor"  # on the floor while it should be airborne
+    SWARM = "swarm"  # several vehicles: another vehicle's trouble, or too close, lands all
 
 
 class Response(str, Enum):

@@ -189,6 +189,7 @@ class Tick:
     interrupt_source: str = "Ctrl-C"
     vehicle: VehicleStatus | None = None  # supervisor bits (None: not reported)
     controller_error: str | None = None  # the controllers failed on this tick's plan sample
+    swarm: str | None = None  # several vehicles: why all of them land (separation, a lost link)
 
 
 @dataclass(frozen=True)
@@ -351,6 +352,10 @@ def _low_battery(s: FlightState, i: Tick) -> str | None:
     return None
 
 
+def _swarm(s: FlightState, i: Tick) -> str | None:
+    return i.swarm
+
+
 def _controller(s: FlightState, i: Tick) -> str | None:
     if i.controller_error is None:
         return None
@@ -366,6 +371,7 @@ PRIORITY: tuple[Rule, ...] = (
     Rule(R.ON_FLOOR, _on_floor, Response.MOTOR_STOP, Response.MOTOR_STOP),
     Rule(R.STALE_POSE, _stale, Response.BLIND_LAND, Response.MOTOR_STOP),
     Rule(R.INTERRUPT, _interrupt, Response.LAND, Response.MOTOR_STOP),
+    Rule(R.SWARM, _swarm, Response.LAND, Response.MOTOR_STOP),
     Rule(R.GEOFENCE, _geofence, Response.LAND, Response.LAND),
     Rule(R.LOW_BATTERY, _low_battery, Response.LAND, Response.LAND),
     Rule(R.CONTROLLER_FAILURE, _controller, Response.LAND, Response.LAND),
@@ -410,6 +416,10 @@ _stale.__doc__ = "no new pose sample for failsafe.stale_pose_s"
 _interrupt.__doc__ = "Ctrl-C or SIGTERM"
 _geofence.__doc__ = "the measured position outside the geofence box"
 _low_battery.__doc__ = "filtered battery voltage below failsafe.low_battery_v"
+_swarm.__doc__ = (
+    "several vehicles: two closer than min_separation_m, or another one's link lost with "
+    "swarm.lost_link = 'land-all'"
+)
 _controller.__doc__ = "a controller step raises or returns a non-finite input"
 
 

@@ -180,8 +180,9 @@ class FlightSetup:
 
     mission_path: Path
     mission: Mission
-    uri: str  # the vehicle's URI (the mission's, or the --uri override)
+    uri: str  # the vehicle's URI (the mission's, or the --uri override; several: the first)
     log_path: Path  # where the flight log goes
+    uris: tuple[str, ...] = ()  # several vehicles: each one's URI, in [[vehicles]] order
 
 
 @dataclass(frozen=True)
@@ -229,21 +230,36 @@ def prepare_flight(
     from groundstation.flight.separation import check_separation
     from groundstation.mission import load_mission
 
-    if len(uris) > 1:
-        raise UserInputError(
-            f"--uri given {len(uris)} times ({', '.join(uris)}); a mission flies one vehicle "
-            "until missions name several: give --uri once"
-        )
     m = load_mission(mission_path)
     check_separation(m)
+    vehicle_uris: tuple[str, ...] = ()
     if m.vehicles:
-        raise UserInputError(
-            f"mission {m.name!r} names {len(m.vehicles)} vehicles ([[vehicles]]); `fly` "
-            "flies a single-vehicle mission: give one without [[vehicles]]"
-        )
-    uri = uris[0] if uris else m.uri
-    # exit 2 naming the bad part (scheme, channel, rate, address, host, port, mock option)
-    parse_uri(uri, where="--uri" if uris else "mission field 'uri' =")
+        if uris and len(uris) != len(m.vehicles):
+            raise UserInputError(
+                f"--uri given {len(uris)} times for the {len(m.vehicles)} vehicles of mission "
+                f"{m.name!r}; give it once per vehicle, in [[vehicles]] order, or not at all"
+            )
+        auto = [v.name for v in m.vehicles if v.mission.controller.latency_s == "auto"]
+        if auto:
+            raise UserInputError(
+                f"controller.options.latency_s = 'auto' (vehicle(s) {', '.join(auto)}): not "
+                "for a mission with several vehicles yet; give the delay in seconds"
+            )
+        vehicle_uris = tuple(uris) if uris else tuple(v.uri for v in m.vehicles)
+        for v, u in zip(m.vehicles, vehicle_uris, strict=True):
+            parse_uri(
+                u, where=f"--uri for vehicle {v.name}" if uris else f"vehicle {v.name}: uri ="
+            )
+        uri = vehicle_uris[0]
+    else:
+        if len(uris) > 1:
+            raise UserInputError(
+                f"--uri given {len(uris)} times ({', '.join(uris)}); mission {m.name!r} flies "
+                "one vehicle: give --uri once"
+            )
+        uri = uris[0] if uris else m.uri
+        # exit 2 naming the bad part (scheme, channel, rate, address, host, port, mock option)
+        parse_uri(uri, where="--uri" if uris else "mission field 'uri' =")
     if log_path is None:
         directory = log_dir if log_dir is not None else Path("logs")
         if directory.exists() and not directory.is_dir():
@@ -251,7 +267,9 @@ def prepare_flight(
                 f"--log-dir {directory} is a file; give a folder for the flight logs"
             )
         log_path = default_log_path(m.name, directory)
-    return FlightSetup(mission_path=mission_path, mission=m, uri=uri, log_path=log_path)
+    return FlightSetup(
+        mission_path=mission_path, mission=m, uri=uri, log_path=log_path, uris=vehicle_uris
+    )
 
 
 def flight_metadata(setup: FlightSetup, *, parallel: bool) -> dict[str, str]:
@@ -352,6 +370,10 @@ def fly_mission(
 
     # (imported when called: tests substitute the loop's Interrupt)
     m, uri, log_path = setup.mission, setup.uri, setup.log_path
+    if m.vehicles:
+        raise UserInputError(
+            f"mission {m.name!r} names {len(m.vehicles)} vehicles: fly it with fly_swarm_mission"
+        )
     metadata = flight_metadata(setup, parallel=parallel)
     if onboard is not None:
         metadata["onboard"] = "1"
@@ -492,6 +514,272 @@ def fly_mission(
         metrics=run_metrics,
         document=doc,
         live_stats=live_stats,
+        interrupts=interrupt.count,
+        interrupt_source=interrupt.source,
+    )
+
+
+@dataclass(frozen=True)
+class SwarmRun:
+    """A flown several-vehicle mission: each vehicle's result and metrics, the mission's."""
+
+    setup: FlightSetup
+    result: Any  # groundstation.flight.swarm.SwarmResult
+    metrics: tuple[RunMetrics, ...]  # one per vehicle, in [[vehicles]] order
+    summary: dict[str, Any]  # the mission's figures (swarm_summary)
+    document: dict[str, Any]  # the metrics JSON: "vehicles", "mission", "run"
+    interrupts: int
+    interrupt_source: str | None
+
+    def raise_for_outcome(self) -> None:
+        """Raise the FlightError of a flight in which some vehicle did not fly its track."""
+        log_path = self.setup.log_path
+        r = self.result
+        failed = [
+            f"{name}: failsafe {res.failsafe.reason.value} at t = {res.failsafe.t:.2f} s: "
+            f"{res.failsafe.text}; response: {res.failsafe.response.value}"
+            for name, res in zip(r.names, r.results, strict=True)
+            if res.failsafe is not None
+        ]
+        if failed:
+            again = (
+                f"; interrupted again ({self.interrupt_source}): the motors were stopped"
+                if self.interrupts >= 2
+                else ""
+            )
+            raise FlightError(
+                f"{len(failed)} of {len(r.names)} vehicles ended early: "
+                + " | ".join(failed)
+                + f"{again}; log closed: {log_path}"
+            )
+        if not r.completed:
+            ended = [
+                f"{name} in state {res.final_mode}"
+                for name, res in zip(r.names, r.results, strict=True)
+                if not res.completed
+            ]
+            raise FlightError(
+                f"not every vehicle flew its whole track ({', '.join(ended)}); "
+                f"log closed: {log_path}"
+            )
+
+
+def swarm_summary(result: Any, metrics: tuple[RunMetrics, ...]) -> dict[str, Any]:
+    """The mission's figures over all vehicles: outcome, sums of the track metrics (ISE, E,
+    J, N_s), and the shared loop's compute per tick and period error (all vehicles)."""
+    c = result.stats.compute()
+    j = result.stats.jitter()
+    return {
+        "vehicles": len(result.names),
+        "completed": result.completed,
+        "failsafes": {
+            n: None if r.failsafe is None else r.failsafe.reason.value
+            for n, r in zip(result.names, result.results, strict=True)
+        },
+        "swarm_failsafe": result.swarm_failsafe,
+        "executor": result.executor,
+        "workers": result.workers,
+        "ISE": float(sum(m.ISE for m in metrics)),
+        "E": float(sum(m.E for m in metrics)),
+        "J": float(sum(m.J for m in metrics)),
+        "control_actions": int(sum(m.control_actions for m in metrics)),
+        "control_actions_total": int(sum(r.stats.control_actions for r in result.results)),
+        "ticks": result.stats.ticks,
+        "overruns": result.stats.overruns,
+        "skipped_deadlines": result.stats.skipped_deadlines,
+        "tick_compute_ms": {"median": c.median_ms, "p99": c.p99_ms, "max": c.max_ms},
+        "jitter_ms": {"median": j.median_ms, "p99": j.p99_ms, "max": j.max_ms},
+    }
+
+
+def swarm_metadata(setup: FlightSetup, *, executor: str) -> dict[str, str]:
+    """The ``run`` metadata of a several-vehicle log (``vehicles`` lists the names)."""
+    m = setup.mission
+    kinds = sorted({v.mission.controller.kind.value for v in m.vehicles})
+    return {
+        "mission": m.name,
+        "mission_file": str(setup.mission_path),
+        "vehicles": ",".join(v.name for v in m.vehicles),
+        "controller": ",".join(kinds),
+        "command_mode": m.command_mode.value,
+        "uri": ",".join(setup.uris),
+        "executor": executor,
+        "min_separation_m": f"{m.min_separation_m:g}",
+        "geofence_min": ",".join(f"{v:g}" for v in m.geofence.lo),
+        "geofence_max": ",".join(f"{v:g}" for v in m.geofence.hi),
+        "trajectory": m.trajectory.trajectory.name,
+        "duration_s": f"{m.trajectory.duration_s:g}",
+    }
+
+
+def fly_swarm_mission(
+    setup: FlightSetup,
+    *,
+    executor: str | None = None,
+    realtime: bool = False,
+    on_phase: Callable[[str], None] | None = None,
+    notify: Callable[[str], None] | None = None,
+) -> SwarmRun:
+    """Fly a ``[[vehicles]]`` mission: one log, all vehicles in one loop (groundstation.flight
+    .swarm); ``executor``: "serial" | "pool" | "auto" overriding ``swarm.executor``.
+
+    The log has each vehicle's ``run`` details as metadata ``vehicle.<name>``, its metrics
+    as ``metrics.<name>`` and the mission's as ``swarm``. Raises as :func:`fly_mission`.
+    """
+    import json
+
+    from groundstation.axis_pool import make_axis_set
+    from groundstation.control.factory import window_rows
+    from groundstation.control.interruptible import interruptible
+    from groundstation.core.thrust_map import ThrustCommandMap
+    from groundstation.drivers.cflib_driver import CflibDriver
+    from groundstation.flight.design_hash import design_metadata
+    from groundstation.flight.loop import Interrupt, NotConnectedError, controlled_axes
+    from groundstation.flight.sidecar import Sidecar
+    from groundstation.flight.swarm import SwarmVehicle, choose_executor, run_swarm
+    from groundstation.flightlog import FlightLogWriter
+
+    m, log_path = setup.mission, setup.log_path
+    chosen = choose_executor(m, executor)
+    names = tuple(v.name for v in m.vehicles)
+    interrupt = Interrupt()
+    previous = install_interrupt_handlers(interrupt)
+    try:
+        writer = FlightLogWriter.open(
+            log_path,
+            metadata=swarm_metadata(setup, executor=chosen),
+            mission_text=m.source_text,
+            mission_name=setup.mission_path.name,
+            vehicles=names,
+        )
+    except BaseException:
+        restore_handlers(previous)
+        raise
+    result = None
+    never_connected = False
+    switch_interval = sys.getswitchinterval()
+    sys.setswitchinterval(SWITCH_INTERVAL_S)
+    try:
+        for v, uri in zip(m.vehicles, setup.uris, strict=True):
+            vm = v.mission
+            opts = vm.controller.options
+            writer.add_metadata(
+                f"vehicle.{v.name}",
+                {
+                    "uri": uri,
+                    "controller": vm.controller.kind.value,
+                    "preset": opts.preset.value,
+                    "trajectory": vm.trajectory.trajectory.name,
+                    **design_metadata(
+                        vm.controller.kind,
+                        controlled_axes(vm.command_mode),
+                        opts,
+                        latency_s=vm.controller.latency_s,
+                    ),
+                },
+            )
+        if realtime:
+            from groundstation.flight.realtime import enter_realtime
+
+            report = enter_realtime()
+            if notify is not None:
+                notify(report.describe())
+            writer.add_metadata("realtime", {"report": report.describe()})
+        vehicles = [
+            SwarmVehicle(
+                name=v.name,
+                mission=v.mission,
+                driver=CflibDriver(uri, thrust_map=ThrustCommandMap(v.mission.vehicle.thrust_map)),
+                uri=uri,
+            )
+            for v, uri in zip(m.vehicles, setup.uris, strict=True)
+        ]
+        horizons = [
+            window_rows(v.mission.controller.kind, v.mission.controller.options) for v in m.vehicles
+        ]
+
+        def make_runner(i: int, buffers: dict) -> Any:
+            vm = m.vehicles[i].mission
+
+            def build() -> Any:
+                return make_axis_set(
+                    vm.controller.kind,
+                    tuple(buffers),
+                    vm.controller.options,
+                    buffers,
+                    latency_s=vm.controller.latency_s,
+                )
+
+            return interruptible(build, interrupt.is_set)
+
+        sidecar = Sidecar(
+            writer, on_phase=on_phase, synchronous=all(is_lockstep(u) for u in setup.uris)
+        )
+        try:
+            result = run_swarm(
+                mission=m,
+                vehicles=vehicles,
+                horizons=horizons,
+                make_runner=make_runner,
+                executor=chosen,
+                log=sidecar,
+                vehicle_logs=[sidecar.vehicle(n) for n in names],
+                interrupt=interrupt,
+                on_phase=sidecar.phase,
+            )
+        except NotConnectedError:
+            never_connected = True
+            raise
+        finally:
+            sidecar.close()
+        if sidecar.error is not None:
+            raise FlightError(
+                f"the flight log failed during the flight ({type(sidecar.error).__name__}: "
+                f"{sidecar.error}); the flight itself went on to its end; what was written "
+                f"is in {log_path}"
+            )
+        metrics = tuple(
+            flight_metrics(v.mission, r, uri=uri)
+            for v, r, uri in zip(m.vehicles, result.results, setup.uris, strict=True)
+        )
+        summary = swarm_summary(result, metrics)
+        for name, mm in zip(names, metrics, strict=True):
+            writer.add_metadata(
+                f"metrics.{name}",
+                {k: json.dumps(v) for k, v in mm.to_json(include_extra=True).items()},
+            )
+        writer.add_metadata("swarm", {k: json.dumps(v) for k, v in summary.items()})
+        doc = {
+            "vehicles": {
+                name: {
+                    **mm.to_json(),
+                    "run": flight_identity(v.mission, r, uri=uri, log_path=log_path),
+                }
+                for name, mm, v, r, uri in zip(
+                    names, metrics, m.vehicles, result.results, setup.uris, strict=True
+                )
+            },
+            "mission": summary,
+            "run": {"mission": m.name, "log": str(log_path), "uris": list(setup.uris)},
+        }
+    except NotConnectedError as exc:
+        raise NotConnectedError(f"{exc}; no log written") from None
+    finally:
+        if realtime:
+            from groundstation.flight.realtime import leave_realtime
+
+            leave_realtime()
+        sys.setswitchinterval(switch_interval)
+        writer.close()
+        if never_connected:
+            log_path.unlink(missing_ok=True)
+        restore_handlers(previous)
+    return SwarmRun(
+        setup=setup,
+        result=result,
+        metrics=metrics,
+        summary=summary,
+        document=doc,
         interrupts=interrupt.count,
         interrupt_source=interrupt.source,
     )

@@ -18,6 +18,7 @@ mission's trajectory, with its own velocity convention.
 from __future__ import annotations
 
 import logging
+from collections.abc import Sequence
 from dataclasses import dataclass, replace
 from enum import Enum
 
@@ -216,21 +217,34 @@ def mission_plan(
     return build_plan(segs, horizon, Ts, preview_stop=Phase.TRACK)
 
 
-def swarm_plans(mission: Mission, horizon: int, Ts: float = TS) -> tuple[ReferencePlan, ...]:
+def swarm_plans(
+    mission: Mission,
+    horizon: int | Sequence[int],
+    Ts: float = TS,
+    grounds: Sequence[NDArray[np.float64]] | None = None,
+) -> tuple[ReferencePlan, ...]:
     """The nominal plans of a ``[[vehicles]]`` mission, each from its ground position.
 
     All vehicles take off at sample 0; each one's hold at its start point is lengthened
     by whole samples so that every track phase begins at the same sample (the latest one's
     ``phase_start(TRACK)``): the time shifts of the trajectories are then what separates them.
+    ``horizon``: one N for all, or each vehicle's; ``grounds``: where each vehicle stands
+    (measured before take-off), default the planned ``ground`` points.
     """
-    plans = [mission_plan(v.mission, v.ground, horizon, Ts) for v in mission.vehicles]
+    n = len(mission.vehicles)
+    horizons = [horizon] * n if isinstance(horizon, int) else list(horizon)
+    points = [v.ground for v in mission.vehicles] if grounds is None else list(grounds)
+    plans = [
+        mission_plan(v.mission, g, h, Ts)
+        for v, g, h in zip(mission.vehicles, points, horizons, strict=True)
+    ]
     first = max(p.phase_start(Phase.TRACK) for p in plans)
     out = []
-    for v, plan in zip(mission.vehicles, plans, strict=True):
+    for v, g, h, plan in zip(mission.vehicles, points, horizons, plans, strict=True):
         wait = first - plan.phase_start(Phase.TRACK)
         if wait:
             tk = v.mission.takeoff
             held = replace(v.mission, takeoff=replace(tk, hold_s=tk.hold_s + wait * Ts))
-            plan = mission_plan(held, v.ground, horizon, Ts)
+            plan = mission_plan(held, g, h, Ts)
         out.append(plan)
     return tuple(out)

@@ -19,6 +19,7 @@ comes after it is dropped.
 
 from __future__ import annotations
 
+import functools
 import logging
 import queue
 import threading
@@ -58,6 +59,12 @@ class Sidecar:
             self._thread.start()
 
     # -- what the loop calls (control thread) ----------------------------------------------
+    def vehicle(self, name: str) -> FlightLog:
+        """The FlightLog of one vehicle of several: its steps to ``write_vehicle_step(name,
+        …)`` of the log (groundstation.flightlog.FlightLogWriter), its events with
+        ``source=name``, on this sidecar's worker in the same order as everything else."""
+        return _VehicleLog(self, name)
+
     def write_step(self, record: StepRecord) -> None:
         self._put(self._log.write_step, record)
 
@@ -110,8 +117,28 @@ class Sidecar:
             self._queue.put(_STOP)
             self._thread.join()
 
+    def _vehicle_step(self, name: str, record: StepRecord) -> None:
+        self._put(self._log.write_vehicle_step, name, record)  # type: ignore[attr-defined]
+
+    def _vehicle_event(self, name: str, t: float, level: str, text: str) -> None:
+        self._put(functools.partial(self._log.event, source=name), t, level, text)
+
     def __enter__(self) -> Sidecar:
         return self
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+class _VehicleLog:
+    """One vehicle's view of a :class:`Sidecar` (its steps and events, tagged with its name)."""
+
+    def __init__(self, sidecar: Sidecar, name: str) -> None:
+        self._sidecar = sidecar
+        self.name = name
+
+    def write_step(self, record: StepRecord) -> None:
+        self._sidecar._vehicle_step(self.name, record)
+
+    def event(self, t: float, level: str, text: str) -> None:
+        self._sidecar._vehicle_event(self.name, t, level, text)

@@ -46,6 +46,7 @@ class LogEvent:
     t: float  # [s] since the start of the run
     level: str  # "debug" | "info" | "warning" | "error" | "fatal" | "unknown"
     text: str
+    source: str = w.EVENT_SOURCE  # the vehicle it is about (several vehicles), or the run
 
 
 @dataclass(frozen=True)
@@ -84,6 +85,12 @@ class FlightLog:
         return self.metadata.get(w.METADATA_RUN, {})
 
     @property
+    def vehicles(self) -> tuple[str, ...]:
+        """The vehicles' names of a several-vehicle log (``run`` ``vehicles``); () for one."""
+        names = self.run.get("vehicles", "")
+        return tuple(n for n in names.split(",") if n)
+
+    @property
     def duration_s(self) -> float:
         """[s] from the first to the last step (0 with fewer than two)."""
         return self.steps[-1].t - self.steps[0].t if len(self.steps) > 1 else 0.0
@@ -118,11 +125,16 @@ def parse_geofence(run: Mapping[str, str]) -> Box | None:
 
 
 def read_flight_log(
-    source: str | Path | IO[bytes] | bytes, *, allow_damaged: bool = False
+    source: str | Path | IO[bytes] | bytes,
+    *,
+    allow_damaged: bool = False,
+    vehicle: str | None = None,
 ) -> FlightLog:
     """Read a flight log; a damaged or cut-off file is a ``LogFileError`` unless ``allow_damaged``.
 
     With ``allow_damaged`` everything before the damage is returned (``complete`` False).
+    ``vehicle``: in a several-vehicle log, the steps of that vehicle (its ``/<vehicle>/…``
+    topics); without it such a log reads with no steps (its events and metadata only).
     """
     name = str(source) if isinstance(source, (str, Path)) else "log"
     scan = scan_mcap(source, name=name)
@@ -132,10 +144,12 @@ def read_flight_log(
             f"{name} is damaged or cut off ({what}); "
             f"run `groundstation logs recover {name}` to rewrite its intact part"
         )
-    return flight_log_from_scan(scan, name=name)
+    return flight_log_from_scan(scan, name=name, vehicle=vehicle)
 
 
-def flight_log_from_scan(scan: McapScan, *, name: str = "log") -> FlightLog:
+def flight_log_from_scan(
+    scan: McapScan, *, name: str = "log", vehicle: str | None = None
+) -> FlightLog:
     """Decode our topics of a scan into steps and events.
 
     A value no reader of ours can take (an enum value it does not know, a start time that
@@ -169,13 +183,19 @@ def flight_log_from_scan(scan: McapScan, *, name: str = "log") -> FlightLog:
 
     # Our topics must carry our schemas, or the file is not one of our logs.
     decoders: dict[int, tuple[str, Any]] = {}
-    for cid, topic in topic_by_channel.items():
+    prefix = w.vehicle_topic(vehicle, "") if vehicle is not None else ""
+    for cid, full in topic_by_channel.items():
+        topic = full
+        if vehicle is not None and full.startswith(prefix + "/"):
+            topic = full[len(prefix) :]
+            if topic not in w.STEP_TOPICS:
+                continue
         expected = w._TOPIC_TYPES.get(topic)
         if expected is None:
             continue
         if schema_by_channel[cid] != expected.DESCRIPTOR.full_name:
             raise LogFileError(
-                f"topic {topic} has schema {schema_by_channel[cid]!r}, expected "
+                f"topic {full} has schema {schema_by_channel[cid]!r}, expected "
                 f"{expected.DESCRIPTOR.full_name!r}: not a groundstation flight log"
             )
         decoders[cid] = (topic, expected)
@@ -236,7 +256,10 @@ def flight_log_from_scan(scan: McapScan, *, name: str = "log") -> FlightLog:
 def _event(log: Log, start_ns: int) -> LogEvent:
     ns = log.timestamp.seconds * 1_000_000_000 + log.timestamp.nanos
     return LogEvent(
-        t=(ns - start_ns) / 1e9, level=_LEVEL_NAMES.get(log.level, "unknown"), text=log.message
+        t=(ns - start_ns) / 1e9,
+        level=_LEVEL_NAMES.get(log.level, "unknown"),
+        text=log.message,
+        source=log.name or w.EVENT_SOURCE,
     )
 
 

@@ -18,6 +18,12 @@ topic              schema                                         per
 ``/events``        ``foxglove.Log``                               event
 =================  =============================================  =======================
 
+Several vehicles (a ``[[vehicles]]`` mission, ``vehicles=(name, …)``): each vehicle's step
+topics are its own, prefixed with ``/<name>`` (``/a/cf/pose``, ``/a/tf`` with child frame
+``a``, …, ``/a/timing``), its steps numbered on their own; the events of all vehicles and
+of the mission share ``/events``, each ``foxglove.Log`` naming its vehicle (``name``; the
+mission's own events: ``groundstation``); ``run`` metadata ``vehicles`` lists the names.
+
 Every message of step ``k`` carries MCAP ``sequence = k`` (mod 2³²) and
 ``log_time = start_time_ns + t_k`` [ns], so a reader joins a step's messages
 exactly. Metadata records: ``run`` (what the caller passes: mission,
@@ -120,6 +126,12 @@ EVENT_LEVELS: dict[str, int] = {
 """Event level names accepted by ``FlightLogWriter.event`` → ``foxglove.Log.Level``."""
 
 _SEQUENCE_MODULUS = 2**32  # MCAP Message.sequence is uint32
+EVENT_SOURCE = "groundstation"  # foxglove.Log.name of the run's own events
+
+
+def vehicle_topic(vehicle: str, topic: str) -> str:
+    """The topic of one vehicle's step stream: ``/<vehicle><topic>`` (``/a/cf/pose``)."""
+    return f"/{vehicle}{topic}"
 
 
 def software_versions() -> dict[str, str]:
@@ -178,6 +190,7 @@ class FlightLogWriter:
         chunk_size: int,
         clock: Callable[[], float],
         background_flush: bool,
+        vehicles: tuple[str, ...] = (),
     ) -> None:
         self._stream = stream
         self._owns_stream = owns_stream
@@ -194,15 +207,23 @@ class FlightLogWriter:
         self._mcap = McapWriter(stream, chunk_size=chunk_size, compression=CompressionType.ZSTD)
         self._mcap.start(profile=PROFILE, library=f"groundstation {_package_version()}")
         self._channels: dict[str, int] = {}
+        self.vehicles = vehicles
         for topic, message_type in _TOPIC_TYPES.items():
             schema_id = self._mcap.register_schema(
                 name=message_type.DESCRIPTOR.full_name,
                 encoding=SchemaEncoding.Protobuf,
                 data=build_file_descriptor_set(message_type).SerializeToString(),
             )
-            self._channels[topic] = self._mcap.register_channel(
-                topic=topic, message_encoding=MessageEncoding.Protobuf, schema_id=schema_id
+            names = (
+                [vehicle_topic(v, topic) for v in vehicles]
+                if vehicles and topic in STEP_TOPICS
+                else [topic]
             )
+            for name in names:
+                self._channels[name] = self._mcap.register_channel(
+                    topic=name, message_encoding=MessageEncoding.Protobuf, schema_id=schema_id
+                )
+        self._vehicle_steps = dict.fromkeys(vehicles, 0)
         self._mcap.add_metadata(METADATA_RUN, {str(k): str(v) for k, v in metadata.items()})
         self._mcap.add_metadata(METADATA_VERSIONS, software_versions())
         self._mcap.add_metadata(
@@ -248,6 +269,7 @@ class FlightLogWriter:
         chunk_size: int = 1024 * 1024,
         clock: Callable[[], float] = time.monotonic,
         background_flush: bool | None = None,
+        vehicles: tuple[str, ...] = (),
     ) -> FlightLogWriter:
         """Start a log at a path (parent directories created) or on a binary stream.
 
@@ -260,6 +282,7 @@ class FlightLogWriter:
         clock: the flush clock [s] (tests pass a simulated one).
         background_flush: also flush from a timer thread when no writes come (default:
             on with the real clock), so the last data before a stall is on disk too.
+        vehicles: several vehicles' names: per-vehicle step topics (:meth:`write_vehicle_step`).
         A stream passed in stays open after ``close()``; a path is closed.
         """
         if not flush_interval_s > 0:
@@ -308,6 +331,7 @@ class FlightLogWriter:
                 background_flush=(
                     clock is time.monotonic if background_flush is None else background_flush
                 ),
+                vehicles=tuple(vehicles),
             )
         except BaseException:
             if owns:
@@ -333,14 +357,30 @@ class FlightLogWriter:
             self.steps_written += 1
             self._maybe_flush()
 
-    def event(self, t: float, level: str, text: str) -> None:
-        """Record an event (``foxglove.Log``) at run time ``t`` [s]; level in ``EVENT_LEVELS``."""
+    def write_vehicle_step(self, vehicle: str, record: StepRecord) -> None:
+        """Append one step of ``vehicle`` (one of ``vehicles``) to its own topics."""
+        ns = self.start_time_ns + round(record.t * 1e9)
+        with self._lock:
+            self._check_open()
+            n = self._vehicle_steps[vehicle]
+            seq = n % _SEQUENCE_MODULUS
+            add = self._mcap.add_message
+            ch = self._channels
+            for topic, data in encode_step(record, ns, n, body_frame=vehicle):
+                add(ch[vehicle_topic(vehicle, topic)], ns, data, ns, seq)
+            self._vehicle_steps[vehicle] = n + 1
+            self.steps_written += 1
+            self._maybe_flush()
+
+    def event(self, t: float, level: str, text: str, *, source: str = EVENT_SOURCE) -> None:
+        """Record an event (``foxglove.Log``) at run time ``t`` [s]; level in ``EVENT_LEVELS``;
+        ``source``: the vehicle it is about (``foxglove.Log.name``), default the run's own."""
         if level not in EVENT_LEVELS:
             raise LogFileError(
                 f"event level {level!r} is not one of {', '.join(EVENT_LEVELS)}; use one of them"
             )
         ns = self.start_time_ns + round(t * 1e9) if math.isfinite(t) else self.start_time_ns
-        message = Log(level=EVENT_LEVELS[level], message=text, name="groundstation")
+        message = Log(level=EVENT_LEVELS[level], message=text, name=source)
         _set_stamp(message.timestamp, ns)
         with self._lock:
             self._check_open()
@@ -458,10 +498,13 @@ def topic_schemas() -> dict[str, tuple[str, bytes]]:
     }
 
 
-def encode_step(record: StepRecord, ns: int, step: int) -> list[tuple[str, bytes]]:
+def encode_step(
+    record: StepRecord, ns: int, step: int, *, body_frame: str = BODY_FRAME
+) -> list[tuple[str, bytes]]:
     """The serialized messages of one step, in the order written: (topic, protobuf bytes).
 
-    ``ns`` is the step's stamp [ns, Unix epoch]; ``step`` its index in the run.
+    ``ns`` is the step's stamp [ns, Unix epoch]; ``step`` its index in the run;
+    ``body_frame`` the child frame of ``/tf`` (a vehicle's name with several).
     ``/command`` is there only when a command was sent.
     """
     out: list[tuple[str, bytes]] = []
@@ -472,7 +515,7 @@ def encode_step(record: StepRecord, ns: int, step: int) -> list[tuple[str, bytes
     q.x, q.y, q.z, q.w = (float(v) for v in record.quaternion)
     out.append((TOPIC_POSE, pose.SerializeToString()))
 
-    tf = FrameTransform(parent_frame_id=WORLD_FRAME, child_frame_id=BODY_FRAME)
+    tf = FrameTransform(parent_frame_id=WORLD_FRAME, child_frame_id=body_frame)
     _set_stamp(tf.timestamp, ns)
     tf.translation.CopyFrom(pose.pose.position)
     tf.rotation.CopyFrom(q)

@@ -40,6 +40,7 @@ from groundstation.mission.values import (
     LandingSpec,
     Limits,
     Mission,
+    SwarmSpec,
     TakeoffSpec,
     TrajectorySpec,
     VehiclePlan,
@@ -185,7 +186,12 @@ def to_mission(f: MissionFile, *, text: str = "", source: str = "<string>") -> M
     )
     if f.vehicles is None:
         return base
-    return replace(base, vehicles=_vehicle_plans(f, base), min_separation_m=f.min_separation_m)
+    return replace(
+        base,
+        vehicles=_vehicle_plans(f, base),
+        min_separation_m=f.min_separation_m,
+        swarm=SwarmSpec(executor=f.swarm.executor, lost_link=f.swarm.lost_link),
+    )
 
 
 def validate_data(data: dict[str, Any]) -> MissionFile:

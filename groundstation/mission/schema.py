@@ -448,6 +448,23 @@ class FailsafeSection(_Table):
     )
 
 
+class SwarmSection(_Table):
+    """How several vehicles (``[[vehicles]]``) fly together."""
+
+    executor: Literal["auto", "serial", "pool"] = Field(
+        default="auto",
+        description="where the vehicles' controllers run each tick: 'serial' (this process), "
+        "'pool' (a persistent process pool, at most one worker per core, whole vehicles per "
+        "worker), 'auto' (the pool from POOL_MIN_VEHICLES vehicles on, see docs/flight.md); "
+        "fly --serial/--pool overrides it",
+    )
+    lost_link: Literal["land-all", "continue"] = Field(
+        default="land-all",
+        description="when one vehicle's link is lost (its motors stop): 'land-all' lands "
+        "the others, 'continue' lets them fly on",
+    )
+
+
 class VehicleSection(_Table):
     """The vehicle flown (one per mission in format 1)."""
 
@@ -599,8 +616,10 @@ class MissionFile(_Table):
     min_separation_m: Annotated[float, _number(0.0, 10.0, lo_open=True)] = Field(
         default=0.5,
         description="[m] with [[vehicles]]: the least distance between any two vehicles' "
-        "planned paths (take-off, transit, track, landing) at the same time",
+        "planned paths (take-off, transit, track, landing) at the same time, and between "
+        "their measured positions in flight (closer lands all)",
     )
+    swarm: SwarmSection = SwarmSection()
 
     @model_validator(mode="after")
     def _one_way_to_name_vehicles(self) -> MissionFile:

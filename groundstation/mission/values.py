@@ -150,6 +150,14 @@ class VehicleSpec:
 
 
 @dataclass(frozen=True)
+class SwarmSpec:
+    """How the vehicles of a ``[[vehicles]]`` mission fly together."""
+
+    executor: str = "auto"  # "auto" | "serial" | "pool": where the controllers run
+    lost_link: str = "land-all"  # "land-all" | "continue": one vehicle's lost link
+
+
+@dataclass(frozen=True)
 class Mission:
     """A validated mission file."""
 
@@ -169,6 +177,7 @@ class Mission:
     source_path: str = ""
     vehicles: tuple[VehiclePlan, ...] = ()  # [[vehicles]]: one each; () for one vehicle
     min_separation_m: float = 0.0  # [m] least planned distance between two vehicles
+    swarm: SwarmSpec = SwarmSpec()
 
 
 @dataclass(frozen=True)

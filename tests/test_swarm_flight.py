@@ -1,0 +1,218 @@
+"""Several vehicles in one mission, flown lock-step on the simulated Crazyflies (mock://i).
+
+The shipped [[vehicles]] missions fly with a short track phase (the CI budget); the rest
+are two vehicles hovering side by side: a separation breach lands both, one vehicle's
+failsafe lands only that one, and the serial and pooled controllers give the same log.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from groundstation.cli import app
+from groundstation.drivers.mock import get_simulated_crazyflie
+from groundstation.flightlog.integrity import verify_log
+from groundstation.flightlog.reader import read_flight_log
+from groundstation.mission import load_mission, parse_mission
+
+ROOT = Path(__file__).resolve().parent.parent
+
+PAIR = """\
+format_version = 1
+name = "pair"
+min_separation_m = 0.5
+[trajectory]
+kind = "hover"
+duration_s = 1.5
+position = [0.0, 0.0, 0.4]
+[controller]
+kind = "eic"
+[takeoff]
+height_m = 0.4
+climb_speed = 0.6
+hold_s = 0.2
+[landing]
+descent_speed = 0.5
+hold_s = 0.1
+[geofence]
+min = [-1.5, -1.5, -0.2]
+max = [1.5, 1.5, 1.2]
+[[vehicles]]
+name = "a"
+offset = [-0.4, 0.0, 0.0]
+[[vehicles]]
+name = "b"
+offset = [0.4, 0.0, 0.0]
+"""
+
+
+def _lockstep_uris(text: str, extra: dict[str, str] | None = None) -> list[str]:
+    """Each vehicle's own mock:// URI (booted at its ground point), lock-step, plus faults."""
+    m = parse_mission(text)
+    out = []
+    for v in m.vehicles:
+        u = v.uri + ("&" if "?" in v.uri else "?") + "lockstep=1"
+        if extra and v.name in extra:
+            u += "&" + extra[v.name]
+        out.append(u)
+    return out
+
+
+def _fly(tmp_path: Path, text: str, *options: str, uris: list[str] | None = None, tag="f"):
+    path = tmp_path / f"{tag}.toml"
+    path.write_text(text)
+    log = tmp_path / f"{tag}.mcap"
+    metrics = tmp_path / f"{tag}.json"
+    args = ["fly", str(path), "--log", str(log), "--metrics", str(metrics), *options]
+    for u in uris if uris is not None else _lockstep_uris(text):
+        args += ["--uri", u]
+    result = CliRunner().invoke(app, args)
+    doc = json.loads(metrics.read_text()) if metrics.exists() else None
+    return result, log, doc
+
+
+def _content(step) -> np.ndarray:
+    """Everything of a logged step but its timing (compute and solve times)."""
+    c = step.command
+    cmd = [] if c is None else [c.roll, c.pitch, c.yaw_rate, c.thrust, c.z]
+    return np.array(
+        [
+            step.t,
+            *step.position,
+            *step.velocity,
+            *step.quaternion,
+            *step.reference_position,
+            *step.reference_velocity,
+            *cmd,
+            *[a.output.u for a in step.axes],
+            *[a.output.c for a in step.axes],
+            *[x for a in step.axes for x in a.state],
+        ]
+    )
+
+
+def test_two_vehicles_give_the_same_log_serial_and_pooled(tmp_path):
+    results = []
+    for executor in ("--serial", "--pool"):
+        result, log, doc = _fly(tmp_path, PAIR, executor, tag=executor[2:])
+        assert result.exit_code == 0, result.output
+        assert doc["mission"]["executor"] == executor[2:]
+        assert doc["mission"]["completed"] is True
+        results.append((log, doc))
+    (log_s, doc_s), (log_p, doc_p) = results
+    assert doc_p["mission"]["workers"] >= 1
+    for name in ("a", "b"):
+        s = read_flight_log(log_s, vehicle=name).steps
+        p = read_flight_log(log_p, vehicle=name).steps
+        assert len(s) == len(p) > 300
+        assert [x.phase for x in s] == [x.phase for x in p]
+        for x, y in zip(s, p, strict=True):
+            assert np.array_equal(_content(x), _content(y), equal_nan=True), x.t
+        # 150 track ticks each, every action sent
+        assert doc_s["vehicles"][name]["control_actions"] == 150
+        assert doc_s["vehicles"][name]["overruns"] == 0
+
+
+def test_a_separation_breach_in_flight_lands_all(tmp_path):
+    # b stands 0.3 m from a instead of its planned 0.8 m: the plans (from the planned ground
+    # points) pass the check; in flight the measured positions are too close.
+    uris = _lockstep_uris(PAIR)
+    uris[1] = "mock://1?x=-0.1&y=0&lockstep=1"
+    result, log, doc = _fly(tmp_path, PAIR, uris=uris)
+    assert result.exit_code == 1, result.output
+    assert "2 of 2 vehicles ended early" in result.output
+    assert doc["mission"]["failsafes"] == {"a": "swarm", "b": "swarm"}
+    assert "vehicles a and b are" in doc["mission"]["swarm_failsafe"]
+    for i, name in enumerate(("a", "b")):
+        steps = read_flight_log(log, vehicle=name).steps
+        assert "track" not in {s.phase for s in steps}  # landed before reaching the track
+        assert steps[-1].phase == "land"
+        quad = get_simulated_crazyflie(i).quad
+        assert quad._p[2] < 0.1  # on the floor
+    assert verify_log(log).ok
+
+
+def test_one_vehicles_failsafe_lands_only_that_one(tmp_path):
+    # b loses its pose stream for 1 s in its track phase: it lands blind; a flies on.
+    uris = _lockstep_uris(PAIR, {"b": "dropout_after_s=5.6&dropout_s=1"})
+    result, log, doc = _fly(tmp_path, PAIR, uris=uris)
+    assert result.exit_code == 1, result.output
+    assert "1 of 2 vehicles ended early" in result.output and "b: failsafe stale-pose" in (
+        result.output
+    )
+    assert doc["mission"]["failsafes"] == {"a": None, "b": "stale-pose"}
+    assert doc["mission"]["swarm_failsafe"] is None
+    assert doc["vehicles"]["a"]["run"]["completed"] is True
+    assert doc["vehicles"]["a"]["control_actions"] == 150
+    assert doc["vehicles"]["b"]["run"]["completed"] is False
+    a = read_flight_log(log, vehicle="a").steps
+    assert [s.phase for s in a].count("track") == 150
+    for i in (0, 1):
+        assert get_simulated_crazyflie(i).quad._p[2] < 0.1
+
+
+def _short(path: Path, duration_s: float) -> str:
+    text = path.read_text()
+    old = "duration_s = 30.0"
+    assert old in text
+    return text.replace(old, f"duration_s = {duration_s}", 1)
+
+
+@pytest.mark.parametrize("name", ["swarm_lemniscate2", "swarm_ellipse4"])
+def test_shipped_swarm_mission_flies(tmp_path, name):
+    """The shipped mission with a 2 s track: every vehicle flies its track and lands at
+    its trajectory's end; the log verifies and holds each vehicle's steps."""
+    path = ROOT / "missions" / f"{name}.toml"
+    text = _short(path, 2.0)
+    result, log, doc = _fly(tmp_path, text, tag=name)
+    assert result.exit_code == 0, result.output
+    mission = load_mission(path)
+    short = parse_mission(text)
+    assert doc["mission"]["completed"] is True
+    assert doc["mission"]["vehicles"] == len(mission.vehicles)
+    flight = read_flight_log(log)
+    assert flight.vehicles == tuple(v.name for v in mission.vehicles)
+    report = verify_log(log)
+    assert report.ok and report.complete, report.problems
+    for i, v in enumerate(short.vehicles):
+        m = doc["vehicles"][v.name]
+        assert m["control_actions"] == 200 and m["overruns"] == 0
+        steps = read_flight_log(log, vehicle=v.name).steps
+        track = [s for s in steps if s.phase == "track"]
+        assert len(track) == 200
+        err = np.array([s.position - s.reference_position for s in track[50:]])
+        assert float(np.sqrt((err**2).sum(axis=1).mean())) < 0.1
+        # the true vehicle: on the floor, motors off, below its trajectory's end
+        sim = get_simulated_crazyflie(i)
+        assert sim.quad._p[2] < 0.1 and not sim.supervisor.armed
+        traj = v.mission.trajectory
+        end = traj.sample(traj.times()[-1:])[0][0]
+        assert np.linalg.norm(np.asarray(sim.quad._p[:2]) - end[:2]) < 0.15
+
+    # logs info: each vehicle's metrics recomputed from its topics equal the recorded ones
+    info = CliRunner().invoke(app, ["logs", "info", str(log), "--json"])
+    assert info.exit_code == 0, info.output
+    per_vehicle = json.loads(info.stdout)["vehicles"]
+    assert set(per_vehicle) == {v.name for v in mission.vehicles}
+    for entry in per_vehicle.values():
+        assert entry["recorded_metrics_match"] is True
+        assert entry["metrics"]["control_actions"] == 200
+    # replay: one scene, every vehicle with its pose, trail and reference
+    import rerun as rr
+
+    from groundstation import replay
+
+    vehicles = {v.name: read_flight_log(log, vehicle=v.name) for v in mission.vehicles}
+    rec = rr.RecordingStream("test", recording_id="swarm")
+    rec.memory_recording()
+    stats = replay.send_log(flight, rec, vehicles)
+    rec.disconnect()
+    for v in mission.vehicles:
+        for entity in ("cf", "trail", "reference_point"):
+            assert stats.rows[f"world/{v.name}/{entity}"] == len(vehicles[v.name].steps)
+        assert f"position/x/{v.name}/flown" in stats.rows
