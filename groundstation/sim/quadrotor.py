@@ -41,8 +41,9 @@ The on-board loops see a Lighthouse-like estimate: true state plus mm-level
 white jitter and a cm-level slowly varying bias (first-order Gauss–Markov),
 seeded, plus a constant ``position_bias`` (a mis-surveyed base station, a wrong origin);
 the attitude and body rates they see are the true ones (a Crazyflie's
-IMU-based attitude is far better than its position). Scalars are plain floats
-for speed: one physics step takes about 7 µs.
+IMU-based attitude is far better than its position). Scalars are plain floats, the
+constants of a parameter set are computed once when it is set (``Quadrotor.params``), for
+speed (benchmarks/results/mock_link.md).
 """
 
 from __future__ import annotations
