@@ -139,7 +139,7 @@ def test_a_separation_breach_in_flight_lands_all(tmp_path):
 
 def test_one_vehicles_failsafe_lands_only_that_one(tmp_path):
     # b loses its pose stream for 1 s in its track phase: it lands blind; a flies on.
-    uris = _lockstep_uris(PAIR, {"b": "dropout_after_s=5.6&dropout_s=1"})
+    uris = _lockstep_uris(PAIR, {"b": "dropout_after_s=6.5&dropout_s=1"})
     result, log, doc = _fly(tmp_path, PAIR, uris=uris)
     assert result.exit_code == 1, result.output
     assert "1 of 2 vehicles ended early" in result.output and "b: failsafe stale-pose" in (
@@ -152,6 +152,8 @@ def test_one_vehicles_failsafe_lands_only_that_one(tmp_path):
     assert doc["vehicles"]["b"]["run"]["completed"] is False
     a = read_flight_log(log, vehicle="a").steps
     assert [s.phase for s in a].count("track") == 150
+    b = [s.phase for s in read_flight_log(log, vehicle="b").steps]
+    assert 0 < b.count("track") < 150 and b[b.index("track") :].count("blind-land") > 0
     for i in (0, 1):
         assert get_simulated_crazyflie(i).quad._p[2] < 0.1
 
