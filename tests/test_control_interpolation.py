@@ -223,3 +223,29 @@ def test_exact_2d_solver_agrees_with_highs_for_overlapping_random_polygons() -> 
                     za = np.zeros(2) if xa is None else xa
                     check_certificate(A, B, x, za, xbar, a.c, a.r)
     assert checked > 200
+
+
+@pytest.mark.parametrize(("axis", "name"), CASES)
+def test_a_deep_copy_of_the_exact_solver_solves_like_a_fresh_one(axis: Axis, name: str) -> None:
+    """copy.deepcopy copies each array on its own: a solver that kept views of its scratch
+    buffer would read stale rows in the copy (IC and eIC controllers are copied so that many
+    vehicles share one design: ``groundstation bench swarm``)."""
+    import copy
+
+    A, B, shift_a, shift_b = pairs(axis)[name]
+    original = Exact2DInterpolation(A, B)
+    rng = np.random.default_rng(4000)
+    copied = copy.deepcopy(original)
+    general = HighsInterpolation(A, B)
+    for _ in range(300):
+        x, xbar = random_problem(rng, axis)
+        xa = xbar if shift_a else None
+        xb = xbar if shift_b else None
+        a, b = copied.solve(x, xa, xb), general.solve(x, xa, xb)
+        assert a.feasible == b.feasible
+        if a.feasible:
+            assert abs(a.c - b.c) <= TOL
+        fresh = original.solve(x, xa, xb)
+        assert (fresh.feasible, fresh.c) == (a.feasible, a.c) or (
+            not fresh.feasible and not a.feasible
+        )

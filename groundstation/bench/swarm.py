@@ -16,7 +16,9 @@ differ, so the controllers work on different states), in closed loop on the axis
 pool's run repeats the serial run's closed loop from the same start; ``matches_serial``
 says whether every input of every tick was bit-equal to the serial one. One set of
 vehicles (and one pool) per kind serves every ``N``: the first ``N`` vehicles, reset
-before each run. Timing only: nothing here asserts a time.
+before each run. Ticks run back to back, or ``paced`` one per 10 ms period as in the flight
+loop (the caches then cool between ticks as they do in flight). Timing only: nothing here
+asserts a time.
 """
 
 from __future__ import annotations
@@ -72,6 +74,7 @@ class SwarmRow:
     p99_ms: float  # [ms]
     max_ms: float  # [ms]
     matches_serial: bool  # pool: every input bit-equal to the serial run's (serial: True)
+    mismatch: str | None = None  # pool: where the inputs first differed, and by how much
 
 
 @dataclass(frozen=True)
@@ -83,6 +86,7 @@ class SwarmBench:
     load_start: float  # 1-min load average before the first row
     load_end: float  # ... and after the last
     ticks: int
+    paced: bool = False  # ticks 10 ms apart (else back to back)
 
     def largest(self, kind: str, mode: str, budget_ms: float) -> int:
         """The largest N measured whose p99 is within ``budget_ms`` (0: none)."""
@@ -267,10 +271,28 @@ def _stats(times: list[float]) -> tuple[float, float, float]:
     return float(statistics.median(ms)), float(np.percentile(ms, 99)), float(ms.max())
 
 
-def _serial(vehicles: list[_Vehicle], ticks: int) -> tuple[list[float], list[NDArray[np.float64]]]:
+class _Pace:
+    """Sleeps to the next ``TS`` deadline when pacing (the flight loop's rhythm), else not."""
+
+    def __init__(self, paced: bool) -> None:
+        self.paced = paced
+        self.t0 = time.perf_counter()
+
+    def wait(self, k: int) -> None:
+        if self.paced:
+            delay = self.t0 + (k + 1) * TS - time.perf_counter()
+            if delay > 0:
+                time.sleep(delay)
+
+
+def _serial(
+    vehicles: list[_Vehicle], ticks: int, paced: bool
+) -> tuple[list[float], list[NDArray[np.float64]]]:
     times: list[float] = []
     inputs: list[NDArray[np.float64]] = []
+    pace = _Pace(paced)
     for k in range(WARMUP + ticks):
+        pace.wait(k)
         states = np.array([v.state for v in vehicles])
         t0 = time.perf_counter()
         u = np.array([v.step(states[i], k) for i, v in enumerate(vehicles)])
@@ -283,22 +305,50 @@ def _serial(vehicles: list[_Vehicle], ticks: int) -> tuple[list[float], list[NDA
     return times, inputs
 
 
+@dataclass(frozen=True)
+class _Mismatch:
+    """The first tick at which the pool's inputs differ from the serial run's."""
+
+    tick: int
+    vehicle: int
+    axis: str
+    difference: float  # [m/s²] |u_pool - u_serial| there
+
+    def describe(self) -> str:
+        return (
+            f"first at tick {self.tick}, vehicle {self.vehicle}, axis {self.axis}: "
+            f"|Δu| = {self.difference:.3g} m/s²"
+        )
+
+
 def _pooled(
-    vehicles: list[_Vehicle], pool: VehiclePool, ticks: int, inputs: list[NDArray[np.float64]]
-) -> tuple[list[float], bool]:
+    vehicles: list[_Vehicle],
+    pool: VehiclePool,
+    ticks: int,
+    inputs: list[NDArray[np.float64]],
+    paced: bool,
+) -> tuple[list[float], _Mismatch | None]:
+    """The serial run's closed loop again, inputs from the pool; from the first tick whose
+    inputs differ on, the loop follows the serial inputs (the timing goes on, the states
+    stay the serial run's)."""
     times: list[float] = []
-    same = True
+    mismatch = None
+    pace = _Pace(paced)
     for k in range(WARMUP + ticks):
+        pace.wait(k)
         states = np.array([v.state for v in vehicles])
         t0 = time.perf_counter()
         u = pool.step(states, k)
         dt = time.perf_counter() - t0
         if k >= WARMUP:
             times.append(dt)
-        same = same and bool(np.array_equal(u, inputs[k]))
-        for v, ui in zip(vehicles, u, strict=True):
+        if mismatch is None and not np.array_equal(u, inputs[k]):
+            d = np.abs(u - inputs[k])
+            i, a = np.unravel_index(int(d.argmax()), d.shape)
+            mismatch = _Mismatch(k, int(i), AXES[int(a)].value, float(d.max()))
+        for v, ui in zip(vehicles, inputs[k], strict=True):
             v.propagate(ui)
-    return times, same
+    return times, mismatch
 
 
 def measure_kind(
@@ -308,8 +358,10 @@ def measure_kind(
     workers: int,
     options: ControllerOptions,
     progress: Callable[[str], None] = lambda _: None,
+    paced: bool = False,
 ) -> list[SwarmRow]:
-    """Serial and pool rows for every vehicle count of one controller kind."""
+    """Serial and pool rows for every vehicle count of one controller kind; ``paced``: one
+    tick per 10 ms period, as the flight loop steps them (else back to back)."""
     if not counts:
         return []
     top = max(counts)
@@ -324,19 +376,30 @@ def measure_kind(
             group = vehicles[:n]
             for v in group:
                 v.reset()
-            times, inputs = _serial(group, ticks)
+            times, inputs = _serial(group, ticks, paced)
             rows.append(SwarmRow(n, kind.value, "serial", 1, ticks, *_stats(times), True))
             for v in group:
                 v.reset()
             pool.reset()
-            times, same = _pooled(group, pool, ticks, inputs)
+            times, mismatch = _pooled(group, pool, ticks, inputs, paced)
             w = sum(1 for g in pool.groups if g[0] < n)
-            rows.append(SwarmRow(n, kind.value, "pool", w, ticks, *_stats(times), same))
+            rows.append(
+                SwarmRow(
+                    n,
+                    kind.value,
+                    "pool",
+                    w,
+                    ticks,
+                    *_stats(times),
+                    mismatch is None,
+                    None if mismatch is None else mismatch.describe(),
+                )
+            )
             s, p = rows[-2], rows[-1]
             progress(
                 f"{kind.value} × {n}: serial median {s.median_ms:.3f} ms, p99 {s.p99_ms:.3f} ms; "
                 f"pool ({w} workers) median {p.median_ms:.3f} ms, p99 {p.p99_ms:.3f} ms"
-                + ("" if same else "; the pool's inputs DIFFER from the serial ones")
+                + ("" if mismatch is None else f"; the pool's inputs DIFFER, {p.mismatch}")
             )
     finally:
         pool.close()
@@ -355,6 +418,7 @@ def run_swarm_bench(
     workers: int | None = None,
     options: ControllerOptions | None = None,
     progress: Callable[[str], None] = lambda _: None,
+    paced: bool = False,
 ) -> SwarmBench:
     """Every (kind, N) serial and in the pool; ``workers`` caps the pool (default: cores)."""
     cores = os.cpu_count() or 1
@@ -363,8 +427,8 @@ def run_swarm_bench(
     load_start = _load()
     rows: list[SwarmRow] = []
     for kind in kinds:
-        rows.extend(measure_kind(kind, sorted(set(counts)), ticks, cap, opts, progress))
-    return SwarmBench(tuple(rows), cores, load_start, _load(), ticks)
+        rows.extend(measure_kind(kind, sorted(set(counts)), ticks, cap, opts, progress, paced))
+    return SwarmBench(tuple(rows), cores, load_start, _load(), ticks, paced)
 
 
 def to_json(
@@ -379,6 +443,7 @@ def to_json(
         "tick_ms": TICK_MS,
         "ticks": bench.ticks,
         "warmup_ticks": WARMUP,
+        "paced": bench.paced,
         "rows": [asdict(r) for r in bench.rows],
         "largest_n": {
             f"p99<={b:g}ms": {

@@ -61,6 +61,14 @@ def bench_swarm_command(
     json_path: Annotated[
         Path | None, typer.Option("--json", help="Write the rows as JSON to this file.")
     ] = None,
+    realtime: Annotated[
+        bool,
+        typer.Option(
+            "--realtime",
+            help="Run at SCHED_FIFO priority with memory locked, where permitted (as fly "
+            "--realtime; the pool's workers inherit it), one tick per 10 ms as in flight.",
+        ),
+    ] = False,
 ) -> None:
     """Time one 100 Hz tick of N vehicles' controllers (three axes each), serial and in a
     persistent process pool (at most one worker per core, whole vehicles per worker), with
@@ -89,19 +97,32 @@ def bench_swarm_command(
             f"[yellow]note: {ticks} ticks (< {MIN_HEADLINE_TICKS}): a smoke test, "
             "not numbers to quote[/]"
         )
-    bench = run_swarm_bench(
-        counts=counts,
-        kinds=chosen,
-        ticks=ticks,
-        workers=workers,
-        progress=lambda msg: err.print(f"[dim]{msg}[/]"),
-    )
+    rt_text = None
+    if realtime:
+        from groundstation.flight.realtime import enter_realtime, leave_realtime
+
+        rt_text = enter_realtime().describe()
+        err.print(rt_text)
+    try:
+        bench = run_swarm_bench(
+            counts=counts,
+            kinds=chosen,
+            ticks=ticks,
+            workers=workers,
+            progress=lambda msg: err.print(f"[dim]{msg}[/]"),
+            paced=realtime,
+        )
+    finally:
+        if realtime:
+            leave_realtime()
     doc = to_json(bench)
+    doc["realtime"] = rt_text
     if json_path is not None:
         write_json(json_path, doc, what="JSON file")
     out = Console(width=None if Console().is_terminal else 110)
     table = Table(
-        title=f"bench swarm · {ticks} ticks · {bench.cores} cores · "
+        title=f"bench swarm · {ticks} ticks{', paced, real time' if realtime else ''} · "
+        f"{bench.cores} cores · "
         f"1-min load {bench.load_start:.1f} → {bench.load_end:.1f}"
     )
     for col in ("N", "kind", "mode", "W", "median", "p99", "max", "pool/serial", "same u"):
@@ -143,5 +164,8 @@ def bench_swarm_command(
     out.print(largest)
     if json_path is not None:
         out.print(f"wrote {json_path}")
+    for r in bench.rows:
+        if not r.matches_serial:
+            err.print(f"[red]{r.kind} × {r.vehicles}: the pool's inputs differ, {r.mismatch}[/]")
     if not all(r.matches_serial for r in bench.rows):
         raise typer.Exit(1)  # the pool computed something else: a bug, not a timing

@@ -113,8 +113,9 @@ class Exact2DInterpolation:
         self._z = np.array([0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0])
         self._M5 = np.asfortranarray(M[:, [0, 1, 2, 3, 6]])
         self._z5 = np.array([0.0, 0.0, 0.0, 0.0, 1.0])
+        self._m = m
         self._sd = np.empty(2 * m)
-        self._s, self._d = self._sd[:m], self._sd[m:]
+        self._s = np.empty(m)
         self._ratio = np.empty(m)
         self._NF = np.asfortranarray(N)
 
@@ -167,7 +168,9 @@ class Exact2DInterpolation:
                 z[2:4] = xbar_b
                 z[4:6] = xbar_a
                 np.dot(self._M, z, out=sd)
-            s, d = self._s, self._d  # views of sd
+            # Views of sd taken here, not kept: a copy of the solver (copy.deepcopy copies
+            # every array on its own) would keep views of the old buffer.
+            s, d = sd[: self._m], sd[self._m :]
             # Rows with d_i ≤ ε get ratio s_i/ε: ≤ 0 if s_i ≤ 0 (no bound), > 1 if s_i > 0
             # (infeasible, as it must be); rows with d_i < 0 are upper bounds, checked below.
             ratio = self._ratio
