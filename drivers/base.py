@@ -112,6 +112,16 @@ class VehicleStatus:
         return "check that it is armed and that its preflight checks pass"
 
 
+@dataclass(frozen=True)
+class MotorReport:
+    """What the vehicle logs of its motors: the PWM ratios it drives (after its battery
+    compensation) and its battery voltage."""
+
+    pwm: tuple[int, ...]  # motor.m1 … m4, 0 … 65535
+    vbat: float  # [V] pm.vbat in the same log packet
+    t: float  # [s, flight clock] when it arrived
+
+
 class LinkLostError(RuntimeError):
     """The link to the vehicle is gone; nothing more can be sent."""
 
@@ -186,6 +196,11 @@ class Driver(ABC):
 
     def vehicle_status(self) -> VehicleStatus | None:
         """The latest ``supervisor.info`` (None if the firmware does not report it)."""
+        return None
+
+    def motor_report(self) -> MotorReport | None:
+        """The latest motor PWM ratios and battery voltage (None if the firmware does not
+        report them)."""
         return None
 
     def link_timing(self) -> LinkTiming | None:

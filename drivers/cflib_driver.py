@@ -39,6 +39,7 @@ from groundstation.drivers.base import (
     Driver,
     LinkLostError,
     LinkTiming,
+    MotorReport,
     PoseSample,
     PreflightInfo,
     VehicleStatus,
@@ -98,6 +99,7 @@ class CflibDriver(Driver):
         self._pose: PoseSample | None = None
         self._quat = np.array([0.0, 0.0, 0.0, 1.0])
         self._vbat = math.nan
+        self._motors: MotorReport | None = None
         self._lighthouse_status = -1
         self._vehicle: VehicleStatus | None = None
         self._variances: deque[tuple[float, float, float]] = deque(maxlen=10)
@@ -142,6 +144,15 @@ class CflibDriver(Driver):
             self._quat = q
             if "supervisor.info" in data:
                 self._vehicle = VehicleStatus(bits=int(data["supervisor.info"]), t=t)
+
+    def _on_motors(self, timestamp, data, logconf) -> None:
+        report = MotorReport(
+            pwm=tuple(int(data[f"motor.m{i}"]) for i in range(1, 5)),
+            vbat=float(data["pm.vbat"]),
+            t=self.clock.now(),
+        )
+        with self._lock:
+            self._motors = report
 
     def _on_status(self, timestamp, data, logconf) -> None:
         with self._lock:
@@ -257,6 +268,14 @@ class CflibDriver(Driver):
         blocks = [(pose, self._on_pose), (att, self._on_attitude)]
         if status.variables or status.default_fetch_as:
             blocks.append((status, self._on_status))
+        # The PWM the firmware drives, for checking the thrust map against the vehicle
+        # (docs/plants.md#thrust-map-check); the TOC's own types (uint16 or uint32 by version).
+        names = [f"motor.m{i}" for i in range(1, 5)] + ["pm.vbat"]
+        if all(self._in_toc(n) for n in names):
+            motors = LogConfig(name="gs_motors", period_in_ms=STATUS_PERIOD_MS)
+            for n in names:
+                motors.add_variable(n)
+            blocks.append((motors, self._on_motors))
         for conf, cb in blocks:
             try:
                 cf.log.add_config(conf)
@@ -444,6 +463,10 @@ class CflibDriver(Driver):
     def battery_v(self) -> float:
         with self._lock:
             return self._vbat
+
+    def motor_report(self) -> MotorReport | None:
+        with self._lock:
+            return self._motors
 
     def scale_thrust_map(self, scale: float) -> None:
         self.thrust_map = self.thrust_map.with_scale(scale)

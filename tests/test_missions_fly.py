@@ -82,6 +82,9 @@ def test_shipped_mission_flies(path, tmp_path):
     assert info.exit_code == 0, info.output
     assert f"design_hash={run['design_hash']}" in info.stdout
     assert any("motors stopped" in e.text for e in flight.events)
+    if mission.command_mode.value == "thrust":  # the map against the vehicle's motor reports
+        check = [e.text for e in flight.events if e.text.startswith("thrust map check:")]
+        assert len(check) == 1 and "the firmware reads the commands as the map does" in check[0]
 
     # The vehicle ended on the floor with its motors off, near the trajectory's end.
     sim = get_simulated_crazyflie(0)

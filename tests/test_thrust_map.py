@@ -21,6 +21,7 @@ from groundstation.core.thrust_map import (
     THRUST_CMD_MIN,
     ThrustCommandMap,
     compensated_ratio,
+    reported_thrust,
     thrust_from_voltage,
     voltage_for_thrust,
 )
@@ -159,3 +160,21 @@ def test_rate_pid_takes_its_derivative_on_the_measurement():
     assert pid.update_measured(100.0, 1.0) == pytest.approx(-2.0 * 1.0 / 0.002)
     pid.reset(5.0)
     assert pid.update_measured(0.0, 5.0) == 0.0
+
+
+@pytest.mark.parametrize("kind", [ThrustMap.COMPENSATED_21P, ThrustMap.COMPENSATED_UPGRADE])
+def test_reported_pwm_gives_the_mapped_thrust_on_compensated_firmware(kind):
+    """The map check's premise: the PWM a compensated firmware drives for the map's command,
+    read back through the propellers' fit, is the thrust the map expected (to the PWM's
+    integer rounding), at any battery voltage."""
+    cmap = ThrustCommandMap(kind)
+    fit = PROPELLERS["upgrade" if kind is ThrustMap.COMPENSATED_UPGRADE else "2.1+"]
+    for thrust in (0.1, 0.3, 0.4):
+        c = cmap.command(thrust)
+        for v in (3.5, 3.9, 4.2):
+            pwm = round(compensated_ratio(fit, c, v))
+            assert reported_thrust(kind, (pwm,) * 4, v) == pytest.approx(cmap.newtons(c), rel=2e-4)
+    # Firmware without compensation drives the command itself: off by more than 5 % except
+    # near hover at a rested battery, where the two meanings cross.
+    c = cmap.command(0.1)
+    assert abs(reported_thrust(kind, (c,) * 4, 3.7) / cmap.newtons(c) - 1.0) > 0.05

@@ -51,6 +51,12 @@ def summary_lines(result: FlightResult, metrics: RunMetrics) -> list[str]:
             f"mapped thrust over the {cal.window_s:.2f} s hold, map scaled by {cal.scale:.3f}"
         ]
     )
+    chk = result.thrust_map_check
+    if chk is not None:
+        calibration.append(
+            f"thrust map check: the vehicle's motors reported {chk.ratio:.3f} x the mapped "
+            f"thrust over the hold ({'ok' if chk.ok else 'the map does not match the firmware'})"
+        )
     if math.isfinite(result.thrust_limit_n):
         v = result.motor_lag_gain
         lag = "not compensated" if math.isnan(v) else f"compensated (lead gain {v:.2f})"

@@ -59,6 +59,14 @@ def identified_motor_lag(kind: ThrustMap) -> float:
     return CRAZYFLOW_MOTOR_TAU["2.1+"]
 
 
+def reported_thrust(kind: ThrustMap, pwm: tuple[int, ...], vbat: float) -> float:
+    """[N] collective thrust of the PWM ratios a vehicle reports (``motor.m1…m4`` at the
+    battery voltage ``vbat``) by the firmware's fit of the map's propellers (2.1+ for
+    ``uncompensated``): ``Σ f(m_i/65535 · V_bat)``."""
+    fit = PROPELLERS["upgrade" if kind is ThrustMap.COMPENSATED_UPGRADE else "2.1+"]
+    return sum(thrust_from_voltage(fit, m / UINT16_MAX * vbat) for m in pwm)
+
+
 def thrust_from_voltage(fit: PropellerFit, v: float) -> float:
     """f(v) [N] of one motor at motor voltage ``v`` [V] (0 where the fit is negative)."""
     k0, k1, k2, k3 = fit.vmotor2thrust

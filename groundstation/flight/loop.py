@@ -43,7 +43,7 @@ from groundstation.core.clock import Clock
 from groundstation.core.command import Command, CommandMode
 from groundstation.core.constants import Z_ORIGIN_HEIGHT
 from groundstation.core.errors import FlightError
-from groundstation.core.thrust_map import ThrustCommandMap
+from groundstation.core.thrust_map import ThrustCommandMap, reported_thrust
 from groundstation.drivers.base import (
     Cancelled,
     Driver,
@@ -81,6 +81,8 @@ from groundstation.flight.realtime import promote_current_thread
 from groundstation.flight.thrust_calibration import (
     CalibrationStatus,
     ThrustCalibration,
+    ThrustMapCheck,
+    check_thrust_map,
     estimate_thrust_scale,
 )
 from groundstation.metrics import TimingStats
@@ -114,6 +116,10 @@ class AxisRunner(Protocol):
     def step(self, states: np.ndarray, k: int) -> tuple[ControlOutput, ...]:
         """states: (n_axes, 2) [m, m/s]; k: buffer row of the current sample (plan.row)."""
         ...
+
+
+CEILING_TOLERANCE = 1.01
+"""A ``limits.max_thrust_n`` more than 1 % above the vehicle's ceiling is a warning."""
 
 
 @runtime_checkable
@@ -200,6 +206,7 @@ class FlightResult:
     thrust_calibration: ThrustCalibration | None = None  # from the hold (thrust mode)
     thrust_limit_n: float = math.nan  # [N] the thrust limit in force at the end (thrust mode)
     motor_lag_gain: float = math.nan  # κ of the motor-lag compensation (NaN: off)
+    thrust_map_check: ThrustMapCheck | None = None  # the map against the motor reports
 
     def track_records(self) -> list[StepRecord]:
         return [r for r in self.records if r.phase == Phase.TRACK.value]
@@ -295,6 +302,9 @@ class FlightLoop:
             else None
         )
         self._ceiling_told = not thrust_mode
+        self._map_check_pending = thrust_mode
+        self._motor_thrust: list[tuple[float, float]] = []  # (t [s, flight clock], [N])
+        self.thrust_map_check: ThrustMapCheck | None = None
         # Designed now, not when a failsafe fires: a DARE per axis (cold: ~25 ms measured)
         # inside the tick that starts a landing would overrun it.
         preset = mission.controller.options.preset
@@ -322,7 +332,7 @@ class FlightLoop:
         self._ceiling_told = True
         lim = self.mission.limits.max_thrust_n
         ceiling = self.thrust_map.ceiling_n
-        if lim > ceiling:
+        if lim > CEILING_TOLERANCE * ceiling:  # not for a limit that is the ceiling rounded
             self._event(
                 "warning",
                 f"limits.max_thrust_n = {lim:g} N is above the {ceiling:.3f} N the vehicle "
@@ -375,10 +385,9 @@ class FlightLoop:
             return Command(CommandMode.THRUST, att.roll, att.pitch, yaw_rate, thrust, math.nan)
         return Command(CommandMode.ZDISTANCE, att.roll, att.pitch, yaw_rate, math.nan, ref_z)
 
-    def _calibrate_thrust(self) -> None:
-        """At the first track tick: the thrust scale from the hold before it (the trailing
-        transit ticks with a zero reference velocity), applied to the driver's map."""
-        self._calibrate = False
+    def _hold_records(self) -> list[StepRecord]:
+        """The hold before the track: the trailing transit ticks with a zero reference
+        velocity that sent a command and saw a velocity."""
         hold = []
         for r in reversed(self.records):
             if r.phase != Mode.TRANSIT.value or np.any(r.reference_velocity != 0.0):
@@ -386,6 +395,49 @@ class FlightLoop:
             if r.command is not None and np.all(np.isfinite(r.velocity)):
                 hold.append(r)
         hold.reverse()
+        return hold
+
+    def _note_motor_report(self) -> None:
+        """Before the track (thrust mode): keep each new motor report as its thrust."""
+        rep = self.driver.motor_report()
+        if rep is None or (self._motor_thrust and self._motor_thrust[-1][0] == rep.t):
+            return
+        kind = self.mission.vehicle.thrust_map
+        self._motor_thrust.append((rep.t - self.t0, reported_thrust(kind, rep.pwm, rep.vbat)))
+
+    def _check_thrust_map(self) -> None:
+        """At the first track tick: the map against the vehicle's motor reports over the
+        hold (docs/plants.md#thrust-map-check)."""
+        self._map_check_pending = False
+        hold = self._hold_records()
+        if not hold:
+            return
+        t0 = hold[0].t
+        check = check_thrust_map(
+            [f for t, f in self._motor_thrust if t >= t0],
+            [r.command.thrust for r in hold],  # type: ignore[union-attr]
+        )
+        self._motor_thrust.clear()
+        if check is None:
+            return
+        self.thrust_map_check = check
+        verdict = (
+            "the firmware reads the commands as the map does"
+            if check.ok
+            else f"the map does not match the firmware: check [vehicle] thrust_map "
+            f"(now {self.mission.vehicle.thrust_map.value}) and the propellers"
+        )
+        self._event(
+            "info" if check.ok else "warning",
+            f"thrust map check: the vehicle's motors report {check.ratio:.3f} x the mapped "
+            f"thrust over the hold ({check.samples} reports); {verdict}",
+        )
+
+    def _calibrate_thrust(self) -> None:
+        """At the first track tick: the thrust scale from the hold before it (the trailing
+        transit ticks with a zero reference velocity), applied to the driver's map."""
+        self._calibrate = False
+        hold = self._hold_records()
         q = np.array([r.quaternion for r in hold]).reshape(-1, 4)
         cal = estimate_thrust_scale(
             [r.t for r in hold],
@@ -546,6 +598,11 @@ class FlightLoop:
                     self._apply(action)
                     runner = SafetyAxes(tuple(self.controlled), action.plan, self.safety)
                     outputs = runner.step(states, action.plan.row(action.k))
+                if self._map_check_pending:
+                    if action.mode is Mode.TRACK:
+                        self._check_thrust_map()
+                    else:
+                        self._note_motor_report()
                 if self._calibrate and action.mode is Mode.TRACK:
                     self._calibrate_thrust()
                 if not self._ceiling_told:
@@ -847,4 +904,5 @@ def run_mission(
         if mission.command_mode is CommandMode.THRUST
         else math.nan,
         motor_lag_gain=loop.motor_lag.gain if loop.motor_lag is not None else math.nan,
+        thrust_map_check=loop.thrust_map_check,
     )

@@ -127,6 +127,13 @@ def flight_metrics(mission: Mission, result: FlightResult, *, uri: str) -> RunMe
             "motor_lag_compensation": None
             if math.isnan(result.motor_lag_gain)
             else {"target_s": v.motor_lag_target_s, "gain": result.motor_lag_gain},
+            "map_check": None
+            if result.thrust_map_check is None
+            else {
+                "ratio": result.thrust_map_check.ratio,
+                "samples": result.thrust_map_check.samples,
+                "ok": result.thrust_map_check.ok,
+            },
         }
     return metrics_from_records(
         result.records,

@@ -105,3 +105,35 @@ def estimate_thrust_scale(
     if lo <= raw <= hi:
         return ThrustCalibration(CalibrationStatus.OK, raw, raw, window, n)
     return ThrustCalibration(CalibrationStatus.CLAMPED, min(max(raw, lo), hi), raw, window, n)
+
+
+MAP_CHECK_TOLERANCE = 0.05
+"""[−] a map check further than this from 1 is a warning."""
+
+
+@dataclass(frozen=True)
+class ThrustMapCheck:
+    """The map against the vehicle's own motor report over the hold.
+
+    ``ratio`` r = mean thrust of the reported PWM ratios through the propellers' fit
+    (:func:`~groundstation.core.thrust_map.reported_thrust`) / mean thrust the map
+    expected of the commands sent. r ≈ 1: the firmware reads the commands as the map
+    does, and the calibration's ŝ is the vehicle (mass, worn motors); r ≠ 1: the map does
+    not match the firmware (another ``thrust_map``, compensation off, other propellers).
+    """
+
+    ratio: float  # [−]
+    samples: int  # motor reports in the window
+
+    @property
+    def ok(self) -> bool:
+        return abs(self.ratio - 1.0) <= MAP_CHECK_TOLERANCE
+
+
+def check_thrust_map(reported_n: ArrayLike, expected_n: ArrayLike) -> ThrustMapCheck | None:
+    """r = mean(reported) / mean(expected) [N/N]; None without reports or thrust."""
+    rep = np.asarray(reported_n, dtype=float)
+    exp = np.asarray(expected_n, dtype=float)
+    if rep.size == 0 or exp.size == 0 or not float(exp.mean()) > 0.0:
+        return None
+    return ThrustMapCheck(float(rep.mean()) / float(exp.mean()), int(rep.size))
