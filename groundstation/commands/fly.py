@@ -160,6 +160,7 @@ def _fly(
     onboard: bool = False,
     pool: bool | None = None,
 ) -> None:
+    import contextlib
     import tempfile
 
     from groundstation.flight.mission_run import prepare_flight
@@ -204,9 +205,10 @@ def _fly(
 
         _fly_swarm(setup, metrics_path, pool, realtime, Console(stderr=True), Console())
         return
-    with tempfile.TemporaryDirectory(prefix="gs-onboard-") as export_dir:
+    exported = tempfile.TemporaryDirectory(prefix="gs-onboard-") if onboard else None
+    with exported or contextlib.nullcontext() as export_dir:
         design = None
-        if onboard:
+        if export_dir is not None:
             from groundstation.flight.onboard import prepare_onboard
 
             # exit 2 before anything connects: MPC, z-distance, a trajectory over the memory
