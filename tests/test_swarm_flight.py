@@ -218,3 +218,21 @@ def test_shipped_swarm_mission_flies(tmp_path, name):
         for entity in ("cf", "trail", "reference_point"):
             assert stats.rows[f"world/{v.name}/{entity}"] == len(vehicles[v.name].steps)
         assert f"position/x/{v.name}/flown" in stats.rows
+
+
+def test_the_real_time_bench_missions_are_valid_for_up_to_16_vehicles():
+    """bench swarm --flights: its missions pass the checks before anything connects
+    (the vehicles on sim-cf's 4-wide grid, inside the controllers' box, apart)."""
+    from groundstation.bench.swarm_flight import bench_mission
+    from groundstation.flight.separation import check_separation
+
+    for n in (1, 2, 4, 8, 16):
+        m = parse_mission(bench_mission(n, "eic", track_s=5.0, port=19900))
+        check_separation(m)
+        assert [v.uri for v in m.vehicles] == [f"udp://127.0.0.1:{19900 + k}" for k in range(n)]
+
+
+def test_bench_swarm_refuses_bad_flight_counts():
+    result = CliRunner().invoke(app, ["bench", "swarm", "--flights", "0,2"])
+    assert result.exit_code == 2
+    assert "--flights '0,2'" in result.output

@@ -1,10 +1,11 @@
-"""``groundstation bench swarm``: the tick's compute for 1-16 vehicles, serial and pooled."""
+"""``groundstation bench swarm``: the tick's compute for 1-16 vehicles, serial and pooled;
+with ``--flights``, real-time flights of N vehicles on ``sim-cf --count N``."""
 
 from __future__ import annotations
 
 import os
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Any
 
 import typer
 
@@ -17,17 +18,16 @@ MIN_HEADLINE_TICKS = 300
 MAX_VEHICLES = 64
 
 
-def _counts(text: str) -> list[int]:
+def _counts(text: str, option: str = "--vehicles") -> list[int]:
     try:
         counts = sorted({int(c) for c in text.split(",") if c.strip()})
     except ValueError:
         raise UserInputError(
-            f"--vehicles {text!r}: give vehicle counts separated by commas, e.g. 1,2,4,8,16"
+            f"{option} {text!r}: give vehicle counts separated by commas, e.g. 1,2,4,8,16"
         ) from None
     if not counts or not all(1 <= c <= MAX_VEHICLES for c in counts):
         raise UserInputError(
-            f"--vehicles {text!r}: every count must be between 1 and {MAX_VEHICLES}, "
-            "e.g. 1,2,4,8,16"
+            f"{option} {text!r}: every count must be between 1 and {MAX_VEHICLES}, e.g. 1,2,4,8,16"
         )
     return counts
 
@@ -61,12 +61,32 @@ def bench_swarm_command(
     json_path: Annotated[
         Path | None, typer.Option("--json", help="Write the rows as JSON to this file.")
     ] = None,
+    flights: Annotated[
+        str,
+        typer.Option(
+            help="Also fly this many vehicles in real time on `sim-cf --count N` (comma-"
+            "separated, e.g. 1,2,4,8; default none): overruns and control actions sent."
+        ),
+    ] = "",
+    flight_kinds: Annotated[
+        str, typer.Option(help="Controllers of the real-time flights, comma-separated.")
+    ] = "eic",
+    flight_s: Annotated[
+        float, typer.Option(help="Seconds of hover (the track) of each real-time flight.")
+    ] = 5.0,
+    flight_pool: Annotated[
+        bool,
+        typer.Option(
+            "--flight-pool/--flight-serial", help="The flights' controllers pooled or serial."
+        ),
+    ] = False,
     realtime: Annotated[
         bool,
         typer.Option(
             "--realtime",
             help="Run at SCHED_FIFO priority with memory locked, where permitted (as fly "
-            "--realtime; the pool's workers inherit it), one tick per 10 ms as in flight.",
+            "--realtime; the pool's workers inherit it), one tick per 10 ms as in flight; "
+            "with --flights, the flights (fly --realtime) and their sim-cf too.",
         ),
     ] = False,
 ) -> None:
@@ -91,6 +111,10 @@ def bench_swarm_command(
         )
     if json_path is not None and json_path.is_dir():
         raise UserInputError(f"--json {json_path} is a directory; give a file name like s.json")
+    flight_counts = _counts(flights, "--flights") if flights.strip() else []
+    flight_chosen = _kinds(flight_kinds) if flight_counts else []
+    if flight_counts and not 1.0 <= flight_s <= 60.0:
+        raise UserInputError(f"--flight-s must be between 1 and 60 s, got {flight_s:g}")
     err = Console(stderr=True)
     if ticks < MIN_HEADLINE_TICKS:
         err.print(
@@ -117,8 +141,6 @@ def bench_swarm_command(
             leave_realtime()
     doc = to_json(bench)
     doc["realtime"] = rt_text
-    if json_path is not None:
-        write_json(json_path, doc, what="JSON file")
     out = Console(width=None if Console().is_terminal else 110)
     table = Table(
         title=f"bench swarm · {ticks} ticks{', paced, real time' if realtime else ''} · "
@@ -162,10 +184,86 @@ def bench_swarm_command(
             ),
         )
     out.print(largest)
+    if flight_counts:
+        doc.update(
+            _flights(out, err, flight_counts, flight_chosen, flight_s, flight_pool, realtime)
+        )
     if json_path is not None:
+        write_json(json_path, doc, what="JSON file")
         out.print(f"wrote {json_path}")
     for r in bench.rows:
         if not r.matches_serial:
             err.print(f"[red]{r.kind} × {r.vehicles}: the pool's inputs differ, {r.mismatch}[/]")
     if not all(r.matches_serial for r in bench.rows):
         raise typer.Exit(1)  # the pool computed something else: a bug, not a timing
+
+
+def _flights(
+    out: Any,
+    err: Any,
+    counts: list[int],
+    kinds: list[ControllerKind],
+    track_s: float,
+    pool: bool,
+    realtime: bool,
+) -> dict[str, Any]:
+    """The real-time flights on sim-cf, their table and the largest clean N per kind."""
+    from rich.table import Table
+
+    from groundstation.bench.swarm_flight import fly_swarm_realtime, largest_clean, rows_json
+
+    rows = []
+    for kind in kinds:
+        for n in counts:
+            err.print(f"[dim]flying {n} x {kind.value} in real time on sim-cf --count {n}[/]")
+            rows.append(
+                fly_swarm_realtime(
+                    n,
+                    kind.value,
+                    track_s=track_s,
+                    executor="pool" if pool else "serial",
+                    realtime=realtime,
+                )
+            )
+    table = Table(
+        title=f"real-time flights on sim-cf · {track_s:g} s hover · {os.cpu_count()} cores"
+        + (" · --realtime" if realtime else "")
+    )
+    for col in (
+        "N",
+        "kind",
+        "mode",
+        "outcome",
+        "overruns",
+        "skipped",
+        "actions sent",
+        "tick median",
+        "tick p99",
+        "tick max",
+        "period err p99",
+    ):
+        table.add_column(col, justify="left" if col in ("kind", "mode", "outcome") else "right")
+    for r in rows:
+        table.add_row(
+            str(r.vehicles),
+            r.kind,
+            r.executor,
+            "completed" if r.completed else (r.error[:60] or "ended early"),
+            str(r.overruns),
+            str(r.skipped_deadlines),
+            f"{r.actions_sent} / {r.actions_expected}",
+            f"{r.tick_median_ms:.3f} ms",
+            f"{r.tick_p99_ms:.3f} ms",
+            f"{r.tick_max_ms:.3f} ms",
+            f"{r.jitter_p99_ms:.3f} ms",
+            style=None if r.clean else "yellow",
+        )
+    out.print(table)
+    best = {k.value: largest_clean(rows, k.value) for k in kinds}
+    for k, n in best.items():
+        out.print(
+            f"largest N flown with 0 overruns and every action sent, {k}: {n}"
+            + ("" if n else " (none)"),
+            highlight=False,
+        )
+    return {"flights": rows_json(rows), "largest_clean_flight": best}

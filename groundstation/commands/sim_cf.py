@@ -26,7 +26,13 @@ def sim_cf_command(
         1,
         "--count",
         help=f"Number of vehicles (1-{MAX_VEHICLES}): one port each, consecutive from --port; "
-        f"vehicle k boots at x = {SPACING_M} k m.",
+        f"vehicle k boots at x = {SPACING_M} k m (see --columns).",
+    ),
+    columns: int = typer.Option(
+        0,
+        "--columns",
+        help=f"Boot the vehicles on a grid this many wide: vehicle k at x = {SPACING_M} "
+        f"(k mod C), y = {SPACING_M} (k div C) m; 0 (default): one line along x.",
     ),
     lockstep: bool = typer.Option(
         False,
@@ -69,6 +75,9 @@ def sim_cf_command(
         )
     if not 1 <= count <= MAX_VEHICLES:
         raise UserInputError(f"--count {count} is out of range; give 1..{MAX_VEHICLES}")
+    if not 0 <= columns <= MAX_VEHICLES:
+        raise UserInputError(f"--columns {columns} is out of range; give 0..{MAX_VEHICLES}")
+    wide = columns or count
     if not 1 <= port <= 65536 - count:
         raise UserInputError(
             f"--port {port} is not a UDP port for {count} vehicle(s); give 1..{65536 - count}, "
@@ -88,7 +97,7 @@ def sim_cf_command(
                     lockstep=lockstep,
                     faults=parsed.faults,
                     allow_clients=allow_clients,
-                    position=(SPACING_M * k, 0.0),
+                    position=(SPACING_M * (k % wide), SPACING_M * (k // wide)),
                 )
             )
     except UserInputError:
