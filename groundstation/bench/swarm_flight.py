@@ -2,16 +2,19 @@
 
 ``fly_swarm_realtime(n, kind)`` starts ``groundstation sim-cf --count N --columns 4`` in its
 own process (the simulated vehicles on a grid 0.5 m apart, served over UDP from port
-``port`` on), writes a mission in which every vehicle takes off above its boot point to
-0.5 m and hovers ``track_s`` with controller ``kind``, and flies it in real time through
-cflib (groundstation.flight.mission_run.fly_swarm_mission: one 100 Hz loop for all
-vehicles). The row: completed or not, overruns and deadlines skipped of the shared loop,
-the track's control actions sent against the N · track_s / Ts expected, the tick's compute
-(all vehicles) and the loop period error.
+``port`` on; with ``realtime`` at SCHED_FIFO priority 1 where permitted, below the flight's
+loop, so that the simulator keeps real time on a loaded machine too), writes a mission in
+which every vehicle takes off above its boot point to 0.5 m and hovers ``track_s`` with
+controller ``kind``, and flies it in real time through cflib
+(groundstation.flight.mission_run.fly_swarm_mission: one 100 Hz loop for all vehicles).
+The row: completed or not, overruns and deadlines skipped of the shared loop, the track's
+control actions sent against the N · track_s / Ts expected, the tick's compute (all
+vehicles) and the loop period error.
 """
 
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
 import tempfile
@@ -38,6 +41,7 @@ class FlightRow:
     executor: str  # "serial" | "pool"
     completed: bool  # every vehicle flew its whole track and landed
     error: str  # why not ("" when completed)
+    failsafes: str  # "cf0 stale-pose, cf1 swarm": each vehicle's that had one ("" none)
     ticks: int
     overruns: int
     skipped_deadlines: int
@@ -91,8 +95,18 @@ def bench_mission(n: int, kind: str, *, track_s: float, port: int) -> str:
     return "\n".join(lines) + "\n"
 
 
-def _start_sim_cf(n: int, port: int) -> subprocess.Popen[bytes]:
-    """``groundstation sim-cf --count n --port port --columns 4``, once it serves them all."""
+def _fifo_child() -> None:
+    """In the sim-cf child (``realtime``): SCHED_FIFO priority 1, below the flight's loop
+    and above the machine's ordinary load; left at normal priority where refused."""
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(1))
+    except (AttributeError, OSError):
+        pass
+
+
+def _start_sim_cf(n: int, port: int, realtime: bool = False) -> subprocess.Popen[bytes]:
+    """``groundstation sim-cf --count n --port port --columns 4``, once it serves them all
+    (``realtime``: the simulator too at real-time priority, where permitted)."""
     cmd = [
         sys.executable,
         "-c",
@@ -105,7 +119,12 @@ def _start_sim_cf(n: int, port: int) -> subprocess.Popen[bytes]:
         "--columns",
         str(COLUMNS),
     ]
-    proc = subprocess.Popen(cmd, stderr=subprocess.PIPE, stdout=subprocess.DEVNULL)
+    proc = subprocess.Popen(
+        cmd,
+        stderr=subprocess.PIPE,
+        stdout=subprocess.DEVNULL,
+        preexec_fn=_fifo_child if realtime else None,  # noqa: PLW1509 - no threads touched
+    )
     assert proc.stderr is not None
     served = 0
     end = time.monotonic() + START_TIMEOUT_S
@@ -147,7 +166,7 @@ def fly_swarm_realtime(
 
     expected = n * round(track_s / TS)
     t0 = time.perf_counter()
-    proc = _start_sim_cf(n, port)
+    proc = _start_sim_cf(n, port, realtime)
     try:
         with tempfile.TemporaryDirectory(prefix="bench-swarm-") as tmp:
             mission = Path(tmp) / "mission.toml"
@@ -172,6 +191,7 @@ def fly_swarm_realtime(
         executor=s["executor"],
         completed=bool(s["completed"]),
         error=error,
+        failsafes=", ".join(f"{k} {v}" for k, v in s["failsafes"].items() if v),
         ticks=int(s["ticks"]),
         overruns=int(s["overruns"]),
         skipped_deadlines=int(s["skipped_deadlines"]),

@@ -248,7 +248,7 @@ def _flights(
             str(r.vehicles),
             r.kind,
             r.executor,
-            "completed" if r.completed else (r.error[:60] or "ended early"),
+            "completed" if r.completed else (r.failsafes or r.error[:40] or "ended early"),
             str(r.overruns),
             str(r.skipped_deadlines),
             f"{r.actions_sent} / {r.actions_expected}",
