@@ -47,3 +47,9 @@ def test_controller_hash_covers_the_kind_and_the_controlled_axes():
     assert eic["design_hash"] != ic["design_hash"]
     xy = design_metadata(ControllerKind.EIC, (Axis.X, Axis.Y), opts)
     assert "design_hash_z" not in xy and xy["design_hash"] != eic["design_hash"]
+    # The motor-lag compensation is part of what flew: in the hash and named.
+    lead = design_metadata(ControllerKind.EIC, XYZ, opts, motor_lag=(0.1259, 0.02))
+    assert lead["design_hash"] != eic["design_hash"]
+    assert lead["design_hash_z"] == eic["design_hash_z"]
+    assert lead["motor_lag_compensation"] == "0.1259 s -> 0.02 s"
+    assert design_metadata(ControllerKind.EIC, XYZ, opts, motor_lag=(0.1259, 0.01)) != lead

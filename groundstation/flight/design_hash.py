@@ -37,6 +37,7 @@ def design_metadata(
     *,
     latency_s: float | str = 0.0,
     latency_auto: bool = False,
+    motor_lag: tuple[float, float] | None = None,
 ) -> dict[str, str]:
     """Log metadata: ``design_hash`` (the controller), ``design_hash_<axis>`` per axis,
     ``latency_s`` (the compensated input delay [s]) and, for MPC/MPCMB, ``qp_limits_<axis>``
@@ -44,7 +45,9 @@ def design_metadata(
     controller hash (the offline designs do not depend on it); 0 leaves the hash as without
     compensation. ``latency_s = "auto"`` (not estimated yet) enters as ``auto``; an estimated
     value (``latency_auto``) as ``auto`` and the value used, and ``latency_mode`` is
-    ``auto``."""
+    ``auto``. ``motor_lag`` = (τ_m, τ_d) [s], the thrust mode's motor-lag compensation when
+    it is on, enters the hash and ``motor_lag_compensation``
+    (docs/plants.md#motor-lag-compensation)."""
     k = ControllerKind(kind)
     per_axis = {a.value: axis_design_hash(k, a, options) for a in axes}
     h = hashlib.sha256(k.value.encode())
@@ -60,6 +63,10 @@ def design_metadata(
         if latency_s:
             h.update(f"|latency_s:{float(latency_s)!r}".encode())
         out = {"latency_s": f"{float(latency_s):g}"}
+    if motor_lag is not None:
+        tau, target = (float(v) for v in motor_lag)
+        h.update(f"|motor_lag:{tau!r}:{target!r}".encode())
+        out["motor_lag_compensation"] = f"{tau:g} s -> {target:g} s"
     out = {"design_hash": h.hexdigest(), **out}
     out.update({f"design_hash_{name}": key for name, key in per_axis.items()})
     for a in axes:

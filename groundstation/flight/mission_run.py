@@ -304,8 +304,17 @@ def flight_metadata(setup: FlightSetup, *, parallel: bool) -> dict[str, str]:
             controlled_axes(m.command_mode),
             opts,
             latency_s=m.controller.latency_s,
+            motor_lag=motor_lag_design(m),
         ),
     }
+
+
+def motor_lag_design(m: Mission) -> tuple[float, float] | None:
+    """(τ_m, τ_d) [s] of the flight's motor-lag compensation, None when it is off."""
+    v = m.vehicle
+    if m.command_mode is CommandMode.THRUST and v.compensate_motor_lag and v.motor_lag_s > 0.0:
+        return (v.motor_lag_s, v.motor_lag_target_s)
+    return None
 
 
 def _auto_latency(
@@ -328,6 +337,7 @@ def _auto_latency(
         m.controller.options,
         latency_s=est.latency_s,
         latency_auto=True,
+        motor_lag=motor_lag_design(m),
     )
     writer.add_metadata("latency", {**est.metadata(), "design_hash": design["design_hash"]})
     if notify is not None:
