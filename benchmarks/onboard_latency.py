@@ -6,9 +6,12 @@ flies the mission (default: the lab lemniscate, eIC) on ``mock://N?lockstep=1`` 
 ``groundstation fly`` (the controller on the ground station, its commands over the link)
 and ``groundstation fly --onboard`` (the exported controller as the simulated firmware's
 out-of-tree controller; the link carries only the keep-alive setpoints and the log).
-Each flight runs in its own process through the CLI; the table is taken from their
-``--metrics`` files: ISE, E over the track, the control actions of the track ``N_s``
-(commands sent by the ground station; onboard, the ticks that recorded a vehicle step),
+Both fly the mission with ``[vehicle] compensate_motor_lag = false``: the export has no
+motor-lag lead, so this is the same law on the ground and on the vehicle (the take-off
+and hold before the track too). Each flight runs in its own process through the CLI;
+the table is taken from their ``--metrics`` files: ISE, E over the track, the control
+actions of the track ``N_s`` (commands sent by the ground station; onboard, the ticks
+that recorded a vehicle step),
 the steps with a fallback law and the constraint violations, and how each flight ended;
 from each flight's log, how far the vehicle was from the start point when the track began
 and the ISE after the track's first 5 s. Take-off, the go-to and the hold before the track
@@ -80,6 +83,20 @@ def _from_log(path: Path) -> dict:
     }
 
 
+def _same_law(mission: Path, d: Path) -> Path:
+    """The mission without the ground station's motor-lag lead, which the export lacks."""
+    text = mission.read_text()
+    if "[vehicle]" in text:
+        text = text.replace("[vehicle]", "[vehicle]\ncompensate_motor_lag = false", 1)
+    else:
+        text = text.replace(
+            "[trajectory]", "[vehicle]\ncompensate_motor_lag = false\n\n[trajectory]", 1
+        )
+    out = d / mission.name
+    out.write_text(text)
+    return out
+
+
 def _f(r: dict, key: str, digits: int) -> str:
     return f"{r[key]:.{digits}f}" if key in r else "–"
 
@@ -112,14 +129,16 @@ def main() -> int:
     with tempfile.TemporaryDirectory(prefix="onboard-latency-") as tmp:
         d = Path(tmp) if args.keep is None else args.keep
         d.mkdir(parents=True, exist_ok=True)
+        mission = _same_law(Path(args.mission), d)
         with ThreadPoolExecutor(max_workers=args.jobs) as pool:
             futures = [
-                pool.submit(_fly, args.mission, 20 + i, lat, loss, ob, args.seed, d)
+                pool.submit(_fly, str(mission), 20 + i, lat, loss, ob, args.seed, d)
                 for i, (lat, loss, ob) in enumerate(runs)
             ]
             results = [f.result() for f in futures]
     lines = [
-        f"mission {args.mission}, mock:// lock step, seed {args.seed}",
+        f"mission {args.mission} with compensate_motor_lag = false, mock:// lock step, "
+        f"seed {args.seed}",
         "",
         "| latency [ms] | loss | position loop | start error [m] | ISE [m²s] | "
         f"ISE after {SETTLED_S:g} s | E [m²/s³] | N_s (track) | fallback steps | violations | "
