@@ -236,3 +236,31 @@ def test_bench_swarm_refuses_bad_flight_counts():
     result = CliRunner().invoke(app, ["bench", "swarm", "--flights", "0,2"])
     assert result.exit_code == 2
     assert "--flights '0,2'" in result.output
+
+
+def test_auto_executor_takes_the_pool_only_where_the_bench_found_it_pays(monkeypatch):
+    """swarm.executor = "auto": serial for eIC at any N; MPC pooled from 8 vehicles (on 2+
+    cores); the mission's choice and the CLI's override win."""
+    import os
+
+    from groundstation.flight.swarm import choose_executor
+
+    monkeypatch.setattr(os, "cpu_count", lambda: 2)
+
+    def mission(n: int, kind: str, executor: str = "auto"):
+        entries = "".join(
+            f'[[vehicles]]\nname = "v{i}"\noffset = [{-1.4 + 0.4 * i:.1f}, 0.0, 0.0]\n'
+            for i in range(n)
+        )
+        text = PAIR.split("[[vehicles]]")[0].replace('kind = "eic"', f'kind = "{kind}"')
+        text = text.replace("min_separation_m = 0.5", "min_separation_m = 0.3")
+        return parse_mission(text + f'[swarm]\nexecutor = "{executor}"\n' + entries)
+
+    assert choose_executor(mission(8, "eic")) == "serial"
+    assert choose_executor(mission(4, "mpc")) == "serial"
+    assert choose_executor(mission(8, "mpc")) == "pool"
+    assert choose_executor(mission(8, "mpc", "serial")) == "serial"
+    assert choose_executor(mission(2, "eic", "pool")) == "pool"
+    assert choose_executor(mission(8, "mpc"), "serial") == "serial"
+    monkeypatch.setattr(os, "cpu_count", lambda: 1)
+    assert choose_executor(mission(8, "mpc")) == "serial"

@@ -83,26 +83,30 @@ from groundstation.metrics import TimingStats
 from groundstation.mission import Mission
 from groundstation.records import AxisStep, StepRecord
 
-POOL_MIN_MPC_VEHICLES = 16
-"""``executor = "auto"``: the pool for MPC from this many vehicles on, serial otherwise.
+POOL_FROM_VEHICLES: dict[str, int] = {"mpc": 8, "mpcmb": 16}
+"""``executor = "auto"``: the pool from this many vehicles on when every vehicle flies this
+controller kind (the largest of their numbers), serial otherwise and for the other kinds.
 
-From ``python -m benchmarks swarm`` (benchmarks/results/swarm.md, 2 cores): the pool's
-median tick was slower than serial for LQR, IC, eIC and MPCMB at every N up to 16
-(ratio 1.5-5.5) and faster only for MPC at 16 vehicles (0.70; 0.97 at 4, 1.75 at 8)."""
+From ``groundstation bench swarm --realtime`` (benchmarks/results/swarm.md, 2 cores, ticks
+paced at 10 ms as in flight): the pool's median tick was below serial only for MPC from 8
+vehicles (0.78 x at 8, 0.65 x at 16) and MPCMB at 16 (0.78 x); for LQR, IC and eIC it was
+1.4-4.3 x slower up to 8 vehicles and about even at 16."""
 
 
 def choose_executor(mission: Mission, override: str | None = None) -> str:
-    """``"serial"`` or ``"pool"``: ``override`` (CLI), else ``swarm.executor``; "auto" by the
-    rule of :data:`POOL_MIN_MPC_VEHICLES` (and never a pool on a single core)."""
+    """``"serial"`` or ``"pool"``: ``override`` (CLI), else ``swarm.executor``; "auto" by
+    :data:`POOL_FROM_VEHICLES` (and never a pool on a single core)."""
     import os
 
     choice = override or mission.swarm.executor
     if choice != "auto":
         return choice
     n = len(mission.vehicles)
-    all_mpc = all(v.mission.controller.kind.value == "mpc" for v in mission.vehicles)
+    need = max(
+        POOL_FROM_VEHICLES.get(v.mission.controller.kind.value, math.inf) for v in mission.vehicles
+    )
     cores = os.cpu_count() or 1
-    return "pool" if all_mpc and n >= POOL_MIN_MPC_VEHICLES and cores >= 2 else "serial"
+    return "pool" if n >= need and cores >= 2 else "serial"
 
 
 class SwarmClock:
@@ -688,7 +692,7 @@ def _fly(
 
 
 __all__ = [
-    "POOL_MIN_MPC_VEHICLES",
+    "POOL_FROM_VEHICLES",
     "SwarmClock",
     "SwarmResult",
     "SwarmStats",

@@ -455,7 +455,7 @@ class SwarmSection(_Table):
         default="auto",
         description="where the vehicles' controllers run each tick: 'serial' (this process), "
         "'pool' (a persistent process pool, at most one worker per core, whole vehicles per "
-        "worker), 'auto' (the pool from POOL_MIN_VEHICLES vehicles on, see docs/flight.md); "
+        "worker), 'auto' (the pool for MPC from 8 vehicles, MPCMB from 16; docs/flight.md); "
         "fly --serial/--pool overrides it",
     )
     lost_link: Literal["land-all", "continue"] = Field(
