@@ -284,6 +284,8 @@ def test_sim_cf_a_vehicle_that_cannot_climb_is_stopped_within_the_bound(tmp_path
     plan = mission_plan(mission, takeoff[0].position, 1)
     state = machine.FlightState(mode=machine.Mode.TAKEOFF, mission=mission, plan=plan)
     bound = machine.climb_bound_s(state)
-    # real time: the first tick past the bound, give or take a period or two of jitter
-    assert bound <= first.t - takeoff[0].t <= bound + 0.05
+    # real time: the first tick past the bound, give or take a period or two of jitter; the
+    # bound counts ticks from the first take-off tick, whose logged wall time carries the
+    # same jitter (a late first tick makes the measured span up to a period short)
+    assert bound - 0.01 <= first.t - takeoff[0].t <= bound + 0.05
     assert max(s.position[2] for s in flight.steps) < machine.CLIMB_FRACTION * 0.8
