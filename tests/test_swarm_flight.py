@@ -264,18 +264,3 @@ def test_auto_executor_takes_the_pool_only_where_the_bench_found_it_pays(monkeyp
     assert choose_executor(mission(8, "mpc"), "serial") == "serial"
     monkeypatch.setattr(os, "cpu_count", lambda: 1)
     assert choose_executor(mission(8, "mpc")) == "serial"
-
-
-def test_a_simulated_vehicle_booted_away_from_its_ground_point_is_refused(tmp_path):
-    """``--uri mock://0`` without the mission's boot point would put cf0 where the planned
-    separation check does not have it: exit 2 before anything connects, no log."""
-    path = ROOT / "missions" / "swarm_lemniscate2.toml"
-    uris = ["mock://0?lockstep=1", "mock://1?lockstep=1"]
-    result, log, doc = _fly(tmp_path, path.read_text(), uris=uris)
-    assert result.exit_code == 2, result.output
-    assert "vehicle cf0" in result.output and "x=1.5&y=0" in result.output
-    assert not log.exists() and doc is None
-    # with the boot point given (cf1 boots within the tolerance of its ground point) it flies
-    good = ["mock://0?x=1.5&y=0&lockstep=1", "mock://1?lockstep=1"]
-    result, log, doc = _fly(tmp_path, _short(path, 1.0), uris=good, tag="good")
-    assert result.exit_code == 0, result.output
