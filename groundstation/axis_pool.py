@@ -49,6 +49,7 @@ from groundstation.control.controller import (
 from groundstation.control.latency import DelayPredictor, delay_ticks
 from groundstation.control.model import TS, Axis, axis_model
 from groundstation.core.errors import DesignError
+from groundstation.workers import stop_workers
 
 logger = logging.getLogger(__name__)
 
@@ -281,18 +282,7 @@ class AxisPool:
 
     def close(self) -> None:
         """Stop the workers (idempotent)."""
-        for conn in self._conns:
-            try:
-                conn.send_bytes(_STOP)
-            except (OSError, ValueError):
-                pass
-        for proc in self._procs:
-            proc.join(timeout=5.0)
-            if proc.is_alive():
-                proc.terminate()
-                proc.join(timeout=1.0)
-        for conn in self._conns:
-            conn.close()
+        stop_workers(self._conns, self._procs, lambda conn: conn.send_bytes(_STOP))
         self._conns, self._procs = [], []
 
     def __enter__(self) -> AxisPool:

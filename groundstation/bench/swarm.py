@@ -38,6 +38,7 @@ from numpy.typing import NDArray
 from groundstation.control.controller import AxisController, ControllerKind, ControllerOptions
 from groundstation.control.model import TS, Axis, axis_model
 from groundstation.trajectory import ReferenceBuffer, lab_mission
+from groundstation.workers import stop_workers
 
 AXES = (Axis.X, Axis.Y, Axis.Z)
 SHIFT_S = 2.6
@@ -251,18 +252,7 @@ class VehiclePool:
         return u
 
     def close(self) -> None:
-        for c in self.conns:
-            try:
-                c.send_bytes(b"")
-            except (OSError, ValueError):
-                pass
-        for p in self.procs:
-            p.join(timeout=5.0)
-            if p.is_alive():
-                p.terminate()
-                p.join(timeout=1.0)
-        for c in self.conns:
-            c.close()
+        stop_workers(self.conns, self.procs, lambda c: c.send_bytes(b""))
         self.conns, self.procs = [], []
 
 

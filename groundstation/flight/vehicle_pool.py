@@ -25,6 +25,7 @@ from numpy.typing import NDArray
 
 from groundstation.control.controller import ControllerKind, ControllerOptions, ControlOutput
 from groundstation.control.model import Axis
+from groundstation.workers import stop_workers
 
 SINGLE_THREAD_ENV = {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
 
@@ -150,16 +151,5 @@ class VehiclePool:
 
     def close(self) -> None:
         """Stop the workers (a second call does nothing)."""
-        for c in self._conns:
-            try:
-                c.send(None)
-            except (OSError, ValueError):
-                pass
-        for p in self._procs:
-            p.join(timeout=5.0)
-            if p.is_alive():
-                p.terminate()
-                p.join(timeout=1.0)
-        for c in self._conns:
-            c.close()
+        stop_workers(self._conns, self._procs, lambda c: c.send(None))
         self._conns, self._procs = [], []
