@@ -116,6 +116,14 @@ MATRIX: tuple[Case, ...] = (
         "vehicle-state",
         needs=("tumble_after_s",),
     ),
+    Case(
+        "link lost mid-flight",
+        f"link_lost_after_s={MID_TRACK_S}",
+        "stops",
+        1,
+        "lost-link",
+        needs=("link_lost_after_s",),
+    ),
     Case("a signal in track", "", "lands", 1, "interrupt", signals=(MID_TRACK_S,)),
     Case(
         "a second signal while landing",

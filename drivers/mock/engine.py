@@ -16,7 +16,9 @@ driver's receive queue or a UDP socket). Latency delays both directions
 (wall time in real time; simulated time for setpoints and log data in
 lock-step, where request/response traffic is answered at once because
 simulated time cannot pass while cflib waits for it). Loss drops setpoints and
-log data only.
+log data only. From ``link_lost_after_s`` on nothing passes either way, and the link is
+told ``Too many packets lost`` once, :data:`LINK_LOSS_DETECT_S` later (as cflib's radio
+driver tells it).
 """
 
 from __future__ import annotations
@@ -35,6 +37,7 @@ from groundstation.drivers.mock.crtp import (
     PORT_LOG,
     Packet,
 )
+from groundstation.drivers.mock.faults import LINK_LOSS_DETECT_S
 from groundstation.drivers.mock.firmware import SimulatedCrazyflie
 
 logger = logging.getLogger(__name__)
@@ -70,7 +73,9 @@ class SimEngine:
         self.on_reboot: Callable[[SimulatedCrazyflie], None] | None = None
         """Called with the new firmware after a reboot (power switch, warm boot)."""
         self.on_refusal: Callable[[str], None] | None = None
-        """Called with a message when the host asks for something not emulated (flashing)."""
+        """Called with a message when the link fails: the host asked for something not
+        emulated (flashing), or the vehicle is out of reach (``link_lost_after_s``)."""
+        self._loss_reported = False
 
     # -- time ----------------------------------------------------------------
     def wall_sim_time(self) -> float:
@@ -108,6 +113,7 @@ class SimEngine:
                 for t_emit, pkt in self.sim.advance_to(target):
                     self._schedule_down(pkt, self._t0 + t_emit)
                 self._flush_down(time.monotonic())
+            self._report_link_loss()
             self._stop.wait(REALTIME_CHUNK_S)
 
     def advance(self, t: float, *, drain_timeout: float = 5.0, wait: bool = True) -> None:
@@ -129,6 +135,7 @@ class SimEngine:
                 if sim.t >= t - 1e-9:
                     break
             self._flush_down(sim.t)
+        self._report_link_loss()
         if wait:
             self.wait_drained(drain_timeout)
 
@@ -141,7 +148,7 @@ class SimEngine:
     def uplink(self, port: int, channel: int, data: bytes) -> None:
         """A packet from the host."""
         sim = self.sim
-        if sim.faults.silent:
+        if sim.faults.silent or self._out_of_reach():
             return
         if port == PORT_LINKCTRL and channel == 3:  # the radio chip (nRF51), not the STM32
             with sim.lock:
@@ -231,7 +238,26 @@ class SimEngine:
         heapq.heappush(self._down, (due_base + self._latency, next(self._seq), pkt))
 
     def _flush_down(self, now: float) -> None:
+        gone = self._out_of_reach()
         while self._down and self._down[0][0] <= now + 1e-9:
             _, _, pkt = heapq.heappop(self._down)
+            if gone:
+                continue
             self.sim.packets_out += 1
             self._deliver(pkt)
+
+    # -- link loss (link_lost_after_s) -------------------------------------------------
+    def _out_of_reach(self) -> bool:
+        """The vehicle is out of the radio's reach now (simulated time)."""
+        return self.sim.faults.link_lost(self.sim.t)
+
+    def _report_link_loss(self) -> None:
+        """Tell the link once, as cflib's radio driver would after its retries ran out
+        (outside the simulation's lock: the link's handler closes the link)."""
+        sim = self.sim
+        if self._loss_reported or sim.t < sim.faults.link_lost_after_s + LINK_LOSS_DETECT_S:
+            return
+        self._loss_reported = True
+        logger.info("the simulated Crazyflie is out of reach since t = %.3f s", sim.t)
+        if self.on_refusal is not None:
+            self.on_refusal("Too many packets lost")

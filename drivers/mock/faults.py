@@ -4,7 +4,7 @@ See docs/firmware.md#fault-injection.
 
 ``mock://N?loss=P&latency_ms=L&silent=1&dropout_after_s=T&dropout_s=D&vbat=V&lockstep=1&seed=S``
 ``&constants=C&thrust_scale=K&mass_scale=M&motor_tau_scale=T&thrust_compensation=0``
-``&wind_gust_mps=A&battery_r_ohm=R``
+``&wind_gust_mps=A&battery_r_ohm=R&link_lost_after_s=T``
 (and the vehicle faults below; cflib's own radio options ``safelink``, ``autoping``,
 ``ackfilter`` are accepted and have no effect on a link that loses nothing by itself)
 
@@ -16,6 +16,11 @@ See docs/firmware.md#fault-injection.
 - ``dropout_after_s``, ``dropout_s``: from this simulated time on, for this
   long, the pose stops arriving (stateEstimate log blocks are not sent and
   ``lighthouse.status`` drops to 0).
+- ``link_lost_after_s``: from this simulated time on the vehicle answers nothing at all
+  (out of range, or its radio lost power): no packet reaches it and none comes back. cflib's
+  link reports ``Too many packets lost`` :data:`LINK_LOSS_DETECT_S` later, as its radio
+  driver does after 100 unacknowledged packets. The vehicle gets no more setpoints: its
+  commander's watchdog levels it after 0.5 s and stops the motors after 2 s.
 - ``vbat``: battery voltage at boot [V].
 - ``lockstep=1``: simulated time advances only through the ground station's
   clock (:class:`groundstation.drivers.mock.clock.LockstepClock`).
@@ -67,6 +72,11 @@ from groundstation.sim.quadrotor import CONSTANT_SETS, QuadrotorParams, constant
 logger = logging.getLogger(__name__)
 
 SCHEME = "mock"
+LINK_LOSS_DETECT_S = 0.1
+"""[s] how long after the vehicle fell silent cflib's link reports the loss: its radio
+driver gives up after 100 consecutive packets without an acknowledgement
+(``cflib/crtp/radiodriver.py``, ``_nr_of_retries``), sent back to back while none is
+acknowledged, about 1 ms each (the nRF24's own retries and the USB round trip)."""
 CFLIB_OPTIONS = ("safelink", "autoping", "ackfilter")
 KNOWN = (
     "loss",
@@ -74,6 +84,7 @@ KNOWN = (
     "silent",
     "dropout_after_s",
     "dropout_s",
+    "link_lost_after_s",
     "vbat",
     "lockstep",
     "seed",
@@ -104,6 +115,7 @@ class Faults:
     silent: bool = False
     dropout_after_s: float = math.inf  # [s, simulated time since boot]
     dropout_s: float = 0.0  # [s]
+    link_lost_after_s: float = math.inf  # [s, simulated time since boot]
     vbat: float = 4.1  # [V] at boot
     lockstep: bool = False
     seed: int = 0
@@ -135,6 +147,10 @@ class Faults:
     def in_dropout(self, t: float) -> bool:
         """Whether the pose is missing at simulated time ``t`` [s]."""
         return self.dropout_after_s <= t < self.dropout_after_s + self.dropout_s
+
+    def link_lost(self, t: float) -> bool:
+        """Whether the vehicle is out of reach at simulated time ``t`` [s] (for good)."""
+        return t >= self.link_lost_after_s
 
 
 @dataclass(frozen=True)
@@ -222,7 +238,7 @@ def parse_mock_uri(uri: str) -> MockUri:
             kw[name] = _float(name, value, 0.0, 1e9, "give a duration in seconds >= 0")
         elif name == "vbat":
             kw[name] = _float(name, value, 2.5, 4.3, "give a battery voltage in [2.5, 4.3] V")
-        elif name in ("lock_after_s", "tumble_after_s"):
+        elif name in ("lock_after_s", "tumble_after_s", "link_lost_after_s"):
             kw[name] = _float(name, value, 0.0, 1e9, "give seconds >= 0 of simulated time")
         elif name == "damage_speed":
             kw[name] = _float(name, value, 0.1, 1e3, "give an impact speed in m/s, e.g. 3")

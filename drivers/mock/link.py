@@ -165,7 +165,10 @@ class MockDriver(CRTPDriver):
         return [["mock://0", "simulated Crazyflie"]]
 
     def get_help(self):
-        return "mock://N[?loss=&latency_ms=&silent=1&dropout_after_s=&dropout_s=&vbat=&lockstep=1]"
+        return (
+            "mock://N[?loss=&latency_ms=&silent=1&dropout_after_s=&dropout_s="
+            "&link_lost_after_s=&vbat=&lockstep=1]"
+        )
 
     def close(self):
         with self._cond:
