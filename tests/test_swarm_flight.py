@@ -264,3 +264,38 @@ def test_auto_executor_takes_the_pool_only_where_the_bench_found_it_pays(monkeyp
     assert choose_executor(mission(8, "mpc"), "serial") == "serial"
     monkeypatch.setattr(os, "cpu_count", lambda: 1)
     assert choose_executor(mission(8, "mpc")) == "serial"
+
+
+@pytest.mark.parametrize("setting", ["land-all", "continue"])
+def test_a_lost_link_lands_the_others_or_not_by_swarm_lost_link(tmp_path, setting):
+    """b goes out of reach in its track phase (mock ``link_lost_after_s``: cflib's link
+    reports the loss): b's motors are stopped (lost-link); a lands too with
+    ``swarm.lost_link = "land-all"`` (failsafe swarm) and flies its whole track with
+    ``"continue"``; either way exit 1, one log, closed, that verifies."""
+    text = PAIR.replace("[[vehicles]]", f'[swarm]\nlost_link = "{setting}"\n[[vehicles]]', 1)
+    uris = _lockstep_uris(text, {"b": "link_lost_after_s=6.5"})
+    result, log, doc = _fly(tmp_path, text, uris=uris)
+    assert result.exit_code == 1, result.output
+    out = " ".join(result.output.split())
+    assert "b: failsafe lost-link" in out and "Too many packets lost" in out
+    a_track = [s.phase for s in read_flight_log(log, vehicle="a").steps].count("track")
+    if setting == "land-all":
+        assert "2 of 2 vehicles ended early" in out
+        assert doc["mission"]["failsafes"] == {"a": "swarm", "b": "lost-link"}
+        assert "vehicle b's link is lost" in doc["mission"]["swarm_failsafe"]
+        assert 0 < a_track < 150
+        assert read_flight_log(log, vehicle="a").steps[-1].phase == "land"
+    else:
+        assert "1 of 2 vehicles ended early" in out
+        assert doc["mission"]["failsafes"] == {"a": None, "b": "lost-link"}
+        assert doc["mission"]["swarm_failsafe"] is None
+        assert doc["vehicles"]["a"]["run"]["completed"] is True
+        assert a_track == 150
+    assert get_simulated_crazyflie(0).quad._p[2] < 0.1  # a on the floor
+    b = read_flight_log(log, vehicle="b").steps
+    assert 0 < [s.phase for s in b].count("track") < 150
+    assert doc["vehicles"]["b"]["run"]["completed"] is False
+    report = verify_log(log)
+    assert report.ok and report.complete, report.problems
+    verified = CliRunner().invoke(app, ["logs", "verify", str(log)])
+    assert verified.exit_code == 0, verified.output
