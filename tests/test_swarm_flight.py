@@ -118,16 +118,35 @@ def test_two_vehicles_give_the_same_log_serial_and_pooled(tmp_path):
         assert doc_s["vehicles"][name]["overruns"] == 0
 
 
+def _seed_of_a_gust_toward(direction_deg: float, peak_mps: float) -> int:
+    """A plant seed whose first gust (the plant's own draw, at its peak) blows within 10°
+    of ``direction_deg`` [deg, world, from +x]."""
+    from groundstation.sim.quadrotor import Quadrotor, QuadrotorParams
+
+    prm = QuadrotorParams(gust_peak=peak_mps)
+    peak_t = prm.gust_period + 0.5 * prm.gust_duration
+    for seed in range(200):
+        wx, wy = Quadrotor(prm, seed).wind(peak_t)
+        off = (np.degrees(np.arctan2(wy, wx)) - direction_deg + 180.0) % 360.0 - 180.0
+        if abs(off) < 10.0:
+            return seed
+    raise AssertionError(f"no seed below 200 gusts toward {direction_deg}°")
+
+
 def test_a_separation_breach_in_flight_lands_all(tmp_path):
-    # b stands 0.3 m from a instead of its planned 0.8 m: the plans (from the planned ground
-    # points) pass the check; in flight the measured positions are too close.
-    uris = _lockstep_uris(PAIR)
-    uris[1] = "mock://1?x=-0.1&y=0&lockstep=1"
+    # Both stand at their planned ground points (0.8 m apart: the plans pass the check); a
+    # 10 m/s gust blows b (its first, 4-6 s after boot, while it takes off) toward a (-x):
+    # in the air their measured positions come closer than 0.5 m.
+    seed = _seed_of_a_gust_toward(180.0, 10.0)
+    uris = _lockstep_uris(PAIR, {"b": f"wind_gust_mps=10&seed={seed}"})
     result, log, doc = _fly(tmp_path, PAIR, uris=uris)
     assert result.exit_code == 1, result.output
     assert "2 of 2 vehicles ended early" in result.output
     assert doc["mission"]["failsafes"] == {"a": "swarm", "b": "swarm"}
     assert "vehicles a and b are" in doc["mission"]["swarm_failsafe"]
+    b = read_flight_log(log, vehicle="b").steps
+    moved = [s for s in b if s.position[0] < 0.4 - 0.3]  # blown 0.3 m toward a
+    assert moved and moved[0].phase in ("takeoff", "transit", "land")
     for i, name in enumerate(("a", "b")):
         steps = read_flight_log(log, vehicle=name).steps
         assert "track" not in {s.phase for s in steps}  # landed before reaching the track
