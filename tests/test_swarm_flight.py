@@ -15,6 +15,7 @@ import pytest
 from typer.testing import CliRunner
 
 from groundstation.cli import app
+from groundstation.core.errors import UserInputError
 from groundstation.drivers.mock import get_simulated_crazyflie
 from groundstation.flightlog.integrity import verify_log
 from groundstation.flightlog.reader import read_flight_log
@@ -318,3 +319,25 @@ def test_a_lost_link_lands_the_others_or_not_by_swarm_lost_link(tmp_path, settin
     assert report.ok and report.complete, report.problems
     verified = CliRunner().invoke(app, ["logs", "verify", str(log)])
     assert verified.exit_code == 0, verified.output
+
+
+def test_a_simulated_vehicle_booted_away_from_its_ground_point_is_refused(tmp_path):
+    """``--uri mock://0`` without the mission's boot point would put cf0 where the planned
+    separation check does not have it: exit 2 before anything connects, no log."""
+    path = ROOT / "missions" / "swarm_lemniscate2.toml"
+    uris = ["mock://0?lockstep=1", "mock://1?lockstep=1"]
+    result, log, doc = _fly(tmp_path, path.read_text(), uris=uris)
+    assert result.exit_code == 2, result.output
+    assert "vehicle cf0" in result.output and "x=1.5&y=0" in result.output
+    assert not log.exists() and doc is None
+    # with the boot point given (cf1's default boot point is its ground point) it passes
+    from groundstation.flight.mission_run import prepare_flight
+
+    good = ["mock://0?x=1.5&y=0&lockstep=1", "mock://1?lockstep=1"]
+    assert prepare_flight(path, good, log_path=tmp_path / "good.mcap").uris == tuple(good)
+    # within BOOT_TOLERANCE_M (5 cm) of it too; 8 cm off is refused
+    near = ["mock://0?x=1.46&y=0.02&lockstep=1", "mock://1?lockstep=1"]
+    prepare_flight(path, near, log_path=tmp_path / "near.mcap")
+    far = ["mock://0?x=1.5&y=0&lockstep=1", "mock://1?x=0.1&lockstep=1"]
+    with pytest.raises(UserInputError, match="vehicle cf1 at"):
+        prepare_flight(path, far, log_path=tmp_path / "far.mcap")

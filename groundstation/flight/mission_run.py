@@ -14,6 +14,7 @@ panel, its live view and where to print, and draws the summary from the result.
 from __future__ import annotations
 
 import contextlib
+import math
 import signal
 import sys
 import threading
@@ -225,6 +226,32 @@ class MissionRun:
             )
 
 
+BOOT_TOLERANCE_M = 0.05
+"""[m] how far a simulated vehicle may boot from its planned ground point."""
+
+
+def _check_boot_point(name: str, ground: Any, target: Any, where: str) -> None:
+    """A ``mock://`` vehicle of a several-vehicle mission must boot where the plan has it.
+
+    The planned separation check assumes every vehicle takes off from its ground point
+    ``g``; a simulated Crazyflie booted at ``b`` with ``|b − g| > BOOT_TOLERANCE_M`` (an
+    explicit ``--uri mock://i`` without the mission's ``x=…&y=…``) would take off elsewhere,
+    so the flight is refused before anything connects.
+    """
+    from groundstation.drivers.mock.faults import MockUri
+
+    if not isinstance(target, MockUri) or target.attach:
+        return
+    gx, gy = float(ground[0]), float(ground[1])
+    bx, by = target.position
+    if math.hypot(bx - gx, by - gy) > BOOT_TOLERANCE_M:
+        raise UserInputError(
+            f"{where} boots simulated vehicle {name} at ({bx:g}, {by:g}) m, but the mission "
+            f"plans it on the floor at ({gx:g}, {gy:g}) m: add 'x={gx:g}&y={gy:g}' to its URI "
+            f"(mock://{target.number}?x={gx:g}&y={gy:g}&…), or leave --uri out"
+        )
+
+
 def prepare_flight(
     mission_path: Path,
     uris: list[str],
@@ -254,9 +281,8 @@ def prepare_flight(
             )
         vehicle_uris = tuple(uris) if uris else tuple(v.uri for v in m.vehicles)
         for v, u in zip(m.vehicles, vehicle_uris, strict=True):
-            parse_uri(
-                u, where=f"--uri for vehicle {v.name}" if uris else f"vehicle {v.name}: uri ="
-            )
+            where = f"--uri for vehicle {v.name}" if uris else f"vehicle {v.name}: uri ="
+            _check_boot_point(v.name, v.ground, parse_uri(u, where=where).target, where)
         uri = vehicle_uris[0]
     else:
         if len(uris) > 1:
