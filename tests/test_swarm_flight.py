@@ -341,3 +341,44 @@ def test_a_simulated_vehicle_booted_away_from_its_ground_point_is_refused(tmp_pa
     far = ["mock://0?x=1.5&y=0&lockstep=1", "mock://1?x=0.1&lockstep=1"]
     with pytest.raises(UserInputError, match="vehicle cf1 at"):
         prepare_flight(path, far, log_path=tmp_path / "far.mcap")
+
+
+@pytest.fixture(scope="module")
+def crashed_and_delayed(tmp_path_factory):
+    """PAIR with latency_s = "auto": a on a plain link, b booted crashed on a link that
+    delays every packet 20 ms each way; flown with --recover-crash."""
+    tmp_path = tmp_path_factory.mktemp("auto")
+    auto = 'kind = "eic"\n[controller.options]\nlatency_s = "auto"\n'
+    text = PAIR.replace('kind = "eic"\n', auto)
+    uris = _lockstep_uris(text, {"b": "crashed=1&latency_ms=20"})
+    return (*_fly(tmp_path, text, "--recover-crash", uris=uris), uris, text, tmp_path)
+
+
+def test_recover_crash_recovers_each_crashed_vehicle_in_its_preflight(crashed_and_delayed):
+    result, log, doc, uris, text, tmp_path = crashed_and_delayed
+    assert result.exit_code == 0, result.output
+    assert doc["mission"]["completed"] is True
+    events = read_flight_log(log).events
+    a = [e.text for e in events if e.source == "a"]
+    b = [e.text for e in events if e.source == "b"]
+    assert "--recover-crash: the vehicle is not crashed; not sent" in a
+    assert any(t.startswith("crash-recovery request sent") for t in b)
+    assert not any(t.startswith("crash-recovery request sent") for t in a)
+    # without --recover-crash the crashed b refuses the preflight of both: nothing flies
+    result, log, doc = _fly(tmp_path, text, uris=uris, tag="refused")
+    assert result.exit_code == 1, result.output
+    assert "preflight failed, none of the 2 vehicles takes off" in " ".join(result.output.split())
+    assert not read_flight_log(log, vehicle="a").steps
+
+
+def test_auto_latency_is_estimated_and_used_per_vehicle(crashed_and_delayed):
+    """Each vehicle's controllers are designed for its own link's measured delay (a's
+    plain link none, b's 20 ms each way 40 ms more), both in the log (latency.<name>, with
+    the hash of the design flown), and b's design differs from a's."""
+    result, log, doc, *_ = crashed_and_delayed
+    assert result.exit_code == 0, result.output
+    meta = read_flight_log(log).metadata
+    la, lb = (float(meta[f"latency.{n}"]["latency_s"]) for n in ("a", "b"))
+    assert lb - la == pytest.approx(0.04, abs=0.002)
+    assert meta["latency.a"]["design_hash"] != meta["latency.b"]["design_hash"]
+    assert "a: latency_s = auto" in result.output and "b: latency_s = auto" in result.output

@@ -70,8 +70,8 @@ def fly_command(
         typer.Option(
             "--recover-crash",
             help="If the vehicle's supervisor reports a crash, send the crash-recovery "
-            "request before the preflight checks (put it upright first). A locked "
-            "vehicle needs a restart instead.",
+            "request before the preflight checks (put it upright first); several vehicles: "
+            "each crashed one. A locked vehicle needs a restart instead.",
         ),
     ] = False,
     realtime: Annotated[
@@ -168,21 +168,20 @@ def _fly(
     setup = prepare_flight(mission_path, uris, log_path=log_path, log_dir=log_dir)
     m, uri = setup.mission, setup.uri
     if m.vehicles:
-        unsupported = [
-            name
-            for name, given in (
-                ("--parallel", parallel),
-                ("--recover-crash", recover_crash),
-                ("--view", view is not None),
-                ("--onboard", onboard),
+        if parallel:
+            raise UserInputError(
+                f"--parallel steps one vehicle's axes in a process pool; mission {m.name!r} "
+                f"flies {len(m.vehicles)} vehicles: use --pool (whole vehicles per worker, one "
+                "worker per core) or --serial instead"
             )
-            if given
+        unsupported = [
+            name for name, given in (("--view", view is not None), ("--onboard", onboard)) if given
         ]
         if unsupported:
             raise UserInputError(
                 f"{', '.join(unsupported)}: not for a mission with several vehicles "
-                f"({len(m.vehicles)} in {m.name!r}); use --pool/--serial for where their "
-                "controllers run"
+                f"({len(m.vehicles)} in {m.name!r}) yet; fly without it and watch the log "
+                "afterwards with `groundstation replay`"
             )
     elif pool is not None:
         raise UserInputError(
@@ -203,7 +202,9 @@ def _fly(
     if m.vehicles:
         from rich.console import Console
 
-        _fly_swarm(setup, metrics_path, pool, realtime, Console(stderr=True), Console())
+        _fly_swarm(
+            setup, metrics_path, pool, recover_crash, realtime, Console(stderr=True), Console()
+        )
         return
     exported = tempfile.TemporaryDirectory(prefix="gs-onboard-") if onboard else None
     with exported or contextlib.nullcontext() as export_dir:
@@ -299,7 +300,13 @@ def _fly_and_report(
 
 
 def _fly_swarm(
-    setup: Any, metrics_path: Path | None, pool: bool | None, realtime: bool, console: Any, out: Any
+    setup: Any,
+    metrics_path: Path | None,
+    pool: bool | None,
+    recover_crash: bool,
+    realtime: bool,
+    console: Any,
+    out: Any,
 ) -> None:
     from groundstation.commands.summary import summary_lines, summary_table
     from groundstation.flight.mission_run import fly_swarm_mission
@@ -312,6 +319,7 @@ def _fly_swarm(
     run = fly_swarm_mission(
         setup,
         executor=None if pool is None else ("pool" if pool else "serial"),
+        recover_crash=recover_crash,
         realtime=realtime,
         on_phase=lambda name: console.print(
             f"[{m.name}] phase {name}", markup=False, highlight=False

@@ -273,12 +273,6 @@ def prepare_flight(
                 f"--uri given {len(uris)} times for the {len(m.vehicles)} vehicles of mission "
                 f"{m.name!r}; give it once per vehicle, in [[vehicles]] order, or not at all"
             )
-        auto = [v.name for v in m.vehicles if v.mission.controller.latency_s == "auto"]
-        if auto:
-            raise UserInputError(
-                f"controller.options.latency_s = 'auto' (vehicle(s) {', '.join(auto)}): not "
-                "for a mission with several vehicles yet; give the delay in seconds"
-            )
         vehicle_uris = tuple(uris) if uris else tuple(v.uri for v in m.vehicles)
         for v, u in zip(m.vehicles, vehicle_uris, strict=True):
             where = f"--uri for vehicle {v.name}" if uris else f"vehicle {v.name}: uri ="
@@ -344,15 +338,20 @@ def motor_lag_design(m: Mission) -> tuple[float, float] | None:
 
 
 def _auto_latency(
-    driver: Any, setup: FlightSetup, writer: Any, notify: Callable[[str], None] | None
+    driver: Any,
+    m: Mission,
+    writer: Any,
+    notify: Callable[[str], None] | None,
+    *,
+    vehicle: str | None = None,
 ) -> float:
     """``latency_s = "auto"``: the link's loop delay (groundstation.flight.link_delay), in
-    the log's ``latency`` record with the design hash of the value used."""
+    the log's ``latency`` record (``latency.<vehicle>`` for one of several vehicles, each
+    from its own link) with the design hash of the value used."""
     from groundstation.flight.design_hash import design_metadata
     from groundstation.flight.link_delay import LinkDelayError, auto_latency
     from groundstation.flight.loop import controlled_axes
 
-    m = setup.mission
     try:
         est = auto_latency(driver.link_timing())
     except LinkDelayError as exc:
@@ -365,9 +364,10 @@ def _auto_latency(
         latency_auto=True,
         motor_lag=motor_lag_design(m),
     )
-    writer.add_metadata("latency", {**est.metadata(), "design_hash": design["design_hash"]})
+    record = "latency" if vehicle is None else f"latency.{vehicle}"
+    writer.add_metadata(record, {**est.metadata(), "design_hash": design["design_hash"]})
     if notify is not None:
-        notify(est.describe())
+        notify(est.describe() if vehicle is None else f"{vehicle}: {est.describe()}")
     return est.latency_s
 
 
@@ -454,7 +454,7 @@ def fly_mission(
         # after the preflight: the link has carried poses (latency_s = "auto" measures them)
         latency = m.controller.latency_s
         if latency == "auto":
-            latency = _auto_latency(driver, setup, writer, notify)
+            latency = _auto_latency(driver, m, writer, notify)
 
         def build() -> Any:
             return make_axis_set(
@@ -659,12 +659,16 @@ def fly_swarm_mission(
     setup: FlightSetup,
     *,
     executor: str | None = None,
+    recover_crash: bool = False,
     realtime: bool = False,
     on_phase: Callable[[str], None] | None = None,
     notify: Callable[[str], None] | None = None,
 ) -> SwarmRun:
     """Fly a ``[[vehicles]]`` mission: one log, all vehicles in one loop (groundstation.flight
-    .swarm); ``executor``: "serial" | "pool" | "auto" overriding ``swarm.executor``.
+    .swarm); ``executor``: "serial" | "pool" | "auto" overriding ``swarm.executor``;
+    ``recover_crash``: each crashed vehicle gets the crash-recovery request in its preflight.
+    A vehicle with ``latency_s = "auto"`` has its controllers designed for its own link's
+    delay, measured after the preflight (the log's ``latency.<name>``).
 
     The log has each vehicle's ``run`` details as metadata ``vehicle.<name>``, its metrics
     as ``metrics.<name>`` and the mission's as ``swarm``. Raises as :func:`fly_mission`.
@@ -718,6 +722,7 @@ def fly_swarm_mission(
                         controlled_axes(vm.command_mode),
                         opts,
                         latency_s=vm.controller.latency_s,
+                        motor_lag=motor_lag_design(vm),
                     ),
                 },
             )
@@ -741,7 +746,7 @@ def fly_swarm_mission(
             window_rows(v.mission.controller.kind, v.mission.controller.options) for v in m.vehicles
         ]
 
-        def make_runner(i: int, buffers: dict) -> Any:
+        def make_runner(i: int, buffers: dict, latency_s: float) -> Any:
             vm = m.vehicles[i].mission
 
             def build() -> Any:
@@ -750,10 +755,17 @@ def fly_swarm_mission(
                     tuple(buffers),
                     vm.controller.options,
                     buffers,
-                    latency_s=vm.controller.latency_s,
+                    latency_s=latency_s,
                 )
 
             return interruptible(build, interrupt.is_set)
+
+        def design_latency(i: int) -> float:
+            # after the preflight: each link has carried poses ("auto" measures its own)
+            vm = m.vehicles[i].mission
+            if vm.controller.latency_s != "auto":
+                return float(vm.controller.latency_s)
+            return _auto_latency(vehicles[i].driver, vm, writer, notify, vehicle=names[i])
 
         sidecar = Sidecar(
             writer, on_phase=on_phase, synchronous=all(is_lockstep(u) for u in setup.uris)
@@ -769,6 +781,8 @@ def fly_swarm_mission(
                 vehicle_logs=[sidecar.vehicle(n) for n in names],
                 interrupt=interrupt,
                 on_phase=sidecar.phase,
+                recover_crash=recover_crash,
+                design_latency=design_latency,
             )
         except NotConnectedError:
             never_connected = True

@@ -1,9 +1,11 @@
 """Several vehicles in one timed 100 Hz loop: a state machine each, one deadline for all.
 
 Before take-off, all together or not at all: every vehicle connects (one failure closes
-all, nothing flew), passes its preflight (one refusal stops all: the others are refused
-with "vehicle X did not pass its preflight"), gets its controllers and is armed (one
-that cannot fly stops all). The nominal plans start from the measured ground positions
+all, nothing flew), passes its preflight (a crashed one first gets the crash-recovery
+request with ``recover_crash``; one refusal stops all: the others are refused with
+"vehicle X did not pass its preflight"), gets its controllers, designed for its own loop
+delay (``latency_s = "auto"``: its own link's), and is armed (one that cannot fly stops
+all). The nominal plans start from the measured ground positions
 with every track phase starting at the same sample
 (:func:`groundstation.flight.phases.swarm_plans`).
 
@@ -43,7 +45,7 @@ from groundstation.control.model import TS
 from groundstation.core.clock import Clock
 from groundstation.core.command import Command
 from groundstation.core.errors import FlightError
-from groundstation.drivers.base import Cancelled, Driver, PoseSample, PreflightInfo
+from groundstation.drivers.base import Cancelled, Driver, PoseSample, PreflightInfo, VehicleStatus
 from groundstation.flight.failsafe import FailsafeReason, Response
 from groundstation.flight.loop import (
     ARM_CONFIRM_S,
@@ -51,6 +53,7 @@ from groundstation.flight.loop import (
     FRESH_POSE_S,
     FRESH_WAIT_S,
     GC_EVERY,
+    RECOVER_WAIT_S,
     AxisRunner,
     FlightLog,
     FlightLoop,
@@ -188,17 +191,24 @@ def run_swarm(
     mission: Mission,
     vehicles: Sequence[SwarmVehicle],
     horizons: Sequence[int],
-    make_runner: Callable[[int, dict], AxisRunner],
+    make_runner: Callable[[int, dict, float], AxisRunner],
     executor: str,
     log: FlightLog,
     vehicle_logs: Sequence[FlightLog],
     interrupt: Interrupt | None = None,
     on_phase: Callable[[str], None] | None = None,
+    recover_crash: bool = False,
+    design_latency: Callable[[int], float] | None = None,
 ) -> SwarmResult:
     """connect all → preflight all → arm all → fly all (one loop) → disarm → close all.
 
-    ``make_runner(i, buffers)``: vehicle i's serial controllers on its reference buffers
-    (``executor = "serial"``); with ``"pool"`` the vehicle pool builds them instead.
+    ``make_runner(i, buffers, latency_s)``: vehicle i's serial controllers on its reference
+    buffers, designed for the loop delay ``latency_s`` [s] (``executor = "serial"``); with
+    ``"pool"`` the vehicle pool builds them instead. ``design_latency(i)``: vehicle i's
+    delay [s], asked once the preflight passed (``latency_s = "auto"`` measures its link
+    then; a :class:`FlightError` refuses all); default the mission's number.
+    ``recover_crash``: each vehicle whose supervisor reports a crash gets the crash-recovery
+    request before its preflight checks (``fly --recover-crash``).
     ``log``: the mission's events; ``vehicle_logs[i]``: vehicle i's steps and events. The
     drivers are always closed; raises :class:`NotConnectedError` when a link never came up
     (all closed, nothing flew), :class:`FlightError` for a refusal before take-off.
@@ -285,6 +295,8 @@ def run_swarm(
                 + ("not reported" if vehicle is None else f"0x{vehicle.bits:04x}"),
                 i,
             )
+            if recover_crash:
+                vehicle = _recover(v.driver, vehicle, lambda lv, text, i=i: event(lv, text, i))
             pose = v.driver.latest_pose()
             poses.append(pose)
             problems.append(preflight_problems(v.mission, info, pose, vehicle))
@@ -304,6 +316,16 @@ def run_swarm(
                 f"{vehicles[i].name}: {'; '.join(problems[i])}" for i in range(n) if problems[i]
             )
             refuse(f"preflight failed, none of the {n} vehicles takes off: {text}")
+        latencies: list[float] = []
+        for i, v in enumerate(vehicles):
+            try:
+                latencies.append(
+                    float(v.mission.controller.latency_s)
+                    if design_latency is None
+                    else design_latency(i)
+                )
+            except FlightError as exc:
+                refuse(f"vehicle {v.name}: {exc}; none of the {n} vehicles takes off")
         plans = swarm_plans(mission, horizons, grounds=[p.position for p in poses if p is not None])
         buffers = [
             {a: plans[i].buffers[AXES.index(a)] for a in controlled_axes(v.mission.command_mode)}
@@ -319,14 +341,14 @@ def run_swarm(
                             axes=tuple(buffers[i]),
                             options=v.mission.controller.options,
                             buffers=buffers[i],
-                            latency_s=v.mission.controller.latency_s,
+                            latency_s=latencies[i],
                         )
                         for i, v in enumerate(vehicles)
                     ]
                 )
             else:
                 for i in range(n):
-                    runners[i] = make_runner(i, buffers[i])
+                    runners[i] = make_runner(i, buffers[i], latencies[i])
         except DesignCancelled:
             refuse(f"interrupted ({interrupt.source}) while the controllers were designed")
         if interrupt.is_set():
@@ -421,6 +443,25 @@ def run_swarm(
         workers=pool.workers if pool is not None else 0,
         swarm_failsafe=swarm_reason,
     )
+
+
+def _recover(
+    driver: Driver, vehicle: VehicleStatus | None, event: Callable[[str, str], None]
+) -> VehicleStatus | None:
+    """``--recover-crash`` for one vehicle, as for a single one: the crash-recovery request
+    if its supervisor reports a crash, then its status once the crashed bit cleared (or after
+    RECOVER_WAIT_S); ``event(level, text)`` logs it on the vehicle's topic."""
+    if vehicle is None or not vehicle.crashed:
+        event("info", "--recover-crash: the vehicle is not crashed; not sent")
+        return vehicle
+    driver.recover_crash()
+    vehicle = _wait_vehicle(driver, lambda s: not s.crashed, RECOVER_WAIT_S)
+    event(
+        "warning",
+        "crash-recovery request sent (--recover-crash); supervisor now "
+        + ("not reported" if vehicle is None else f"0x{vehicle.bits:04x} ({vehicle.describe()})"),
+    )
+    return vehicle
 
 
 class _NoRunner:
