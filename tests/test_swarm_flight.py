@@ -382,3 +382,15 @@ def test_auto_latency_is_estimated_and_used_per_vehicle(crashed_and_delayed):
     assert lb - la == pytest.approx(0.04, abs=0.002)
     assert meta["latency.a"]["design_hash"] != meta["latency.b"]["design_hash"]
     assert "a: latency_s = auto" in result.output and "b: latency_s = auto" in result.output
+
+
+@pytest.mark.parametrize(
+    ("option", "named"),
+    [(["--parallel"], "use --pool"), (["--view", "web"], "--view"), (["--onboard"], "--onboard")],
+)
+def test_single_vehicle_options_are_refused_before_connecting(tmp_path, option, named):
+    result, log, doc = _fly(tmp_path, PAIR, *option)
+    assert result.exit_code == 2, result.output
+    out = " ".join(result.output.split())
+    assert named in out and "'pair' flies 2 vehicles" in out
+    assert not log.exists() and doc is None

@@ -179,9 +179,9 @@ def _fly(
         ]
         if unsupported:
             raise UserInputError(
-                f"{', '.join(unsupported)}: not for a mission with several vehicles "
-                f"({len(m.vehicles)} in {m.name!r}) yet; fly without it and watch the log "
-                "afterwards with `groundstation replay`"
+                f"{', '.join(unsupported)}: for one vehicle only; mission {m.name!r} flies "
+                f"{len(m.vehicles)} vehicles: fly without it and watch the log afterwards "
+                "with `groundstation replay`"
             )
     elif pool is not None:
         raise UserInputError(
