@@ -24,6 +24,7 @@ from __future__ import annotations
 import difflib
 import ipaddress
 import re
+from collections.abc import Sequence
 from dataclasses import dataclass
 from enum import Enum
 from urllib.parse import parse_qsl, urlsplit
@@ -246,3 +247,29 @@ def parse_uri(uri: str, *, where: str = "--uri") -> LinkUri:
         except UserInputError as exc:
             raise bad(str(exc)) from None
     return LinkUri(text=uri, scheme=scheme, target=target)
+
+
+def check_distinct_links(names: Sequence[str], uris: Sequence[str]) -> None:
+    """Refuse two vehicles on one link: the same URI, or two radio URIs with one channel,
+    data rate and address (whichever Crazyradio they name: every radio reaches every
+    Crazyflie on its channel, so both Crazyflies would answer each packet)."""
+    seen: dict[object, tuple[str, str]] = {}
+    for name, uri in zip(names, uris, strict=True):
+        parsed = parse_uri(uri, where=f"vehicle {name}: uri")
+        target = parsed.target
+        key: object = uri
+        if isinstance(target, RadioUri):
+            key = (target.channel, target.data_rate, target.address)
+        if key in seen:
+            other, other_uri = seen[key]
+            what = (
+                f"radio channel {target.channel}, {target.data_rate}, address {target.address}"
+                if isinstance(target, RadioUri)
+                else "one link"
+            )
+            raise UserInputError(
+                f"vehicles {other} ({other_uri}) and {name} ({uri}) share {what}: two "
+                "Crazyflies cannot answer one address; give each vehicle its own address "
+                "(e.g. radio://0/80/2M/E7E7E7E701, …02) or its own channel"
+            )
+        seen[key] = (name, uri)

@@ -118,6 +118,28 @@ def fly_command(
             "mock:// runs the export's host build; a Crazyflie needs its firmware built with it.",
         ),
     ] = False,
+    sim_radio: Annotated[
+        bool,
+        typer.Option(
+            "--sim-radio",
+            help="Fly the radio:// URIs against simulated Crazyradios (radio://0/…, "
+            "radio://1/…) with a simulated Crazyflie behind each URI's channel, data rate and "
+            "address, through cflib's radio driver unchanged and in real time, the radios' "
+            "packet rate shared by the vehicles on one dongle as on the hardware: checks a "
+            "swarm's URIs and radio load before the real flight (docs/radio.md).",
+        ),
+    ] = False,
+    sim_crazyflie: Annotated[
+        list[str] | None,
+        typer.Option(
+            "--sim-crazyflie",
+            metavar="RADIO_URI",
+            help="With --sim-radio: the simulated Crazyflies are these instead (the channel, "
+            "data rate and address each is set to; once per vehicle, the i-th booted where "
+            "the i-th vehicle stands), so a URI with no Crazyflie behind it fails to connect "
+            "as it would in the lab.",
+        ),
+    ] = None,
 ) -> None:
     """Fly MISSION: take off, track the trajectory with its controller at 100 Hz, land.
 
@@ -141,6 +163,8 @@ def fly_command(
         ports={"--web-port": web_port, "--grpc-port": grpc_port, "--foxglove-port": foxglove_port},
         onboard=onboard,
         pool=pool,
+        sim_radio=sim_radio,
+        sim_crazyflie=sim_crazyflie or [],
     )
 
 
@@ -159,13 +183,71 @@ def _fly(
     ports: dict[str, int] | None = None,
     onboard: bool = False,
     pool: bool | None = None,
+    sim_radio: bool = False,
+    sim_crazyflie: list[str] | None = None,
 ) -> None:
     import contextlib
-    import tempfile
 
     from groundstation.flight.mission_run import prepare_flight
 
     setup = prepare_flight(mission_path, uris, log_path=log_path, log_dir=log_dir)
+    radios = _radio_simulation(setup, sim_radio, sim_crazyflie or [], onboard=onboard)
+    with radios if radios is not None else contextlib.nullcontext():
+        _fly_setup(
+            setup,
+            metrics_path,
+            parallel,
+            recover_crash,
+            realtime,
+            view=view,
+            bind=bind,
+            ports=ports,
+            onboard=onboard,
+            pool=pool,
+        )
+
+
+def _radio_simulation(
+    setup: Any, sim_radio: bool, sim_crazyflie: list[str], *, onboard: bool
+) -> Any:
+    """Refuse two vehicles on one link; the simulated radios for --sim-radio (or None)."""
+    from groundstation.drivers.uri import check_distinct_links
+
+    m = setup.mission
+    names = [v.name for v in m.vehicles] or [m.name]
+    uris = list(setup.uris) or [setup.uri]
+    check_distinct_links(names, uris)
+    if not sim_radio:
+        if sim_crazyflie:
+            raise UserInputError("--sim-crazyflie is for --sim-radio; add --sim-radio")
+        return None
+    if onboard:
+        raise UserInputError(
+            "--onboard with --sim-radio: the simulated Crazyflies behind the radios run the "
+            "stock firmware; fly --onboard on mock:// (the export's host build) instead"
+        )
+    from groundstation.drivers.mock.crazyradio import simulation_for
+
+    grounds = [(float(v.ground[0]), float(v.ground[1])) for v in m.vehicles] or [(0.0, 0.0)]
+    return simulation_for(uris, grounds, sim_crazyflie)
+
+
+def _fly_setup(
+    setup: Any,
+    metrics_path: Path | None,
+    parallel: bool,
+    recover_crash: bool,
+    realtime: bool,
+    *,
+    view: str | None,
+    bind: str,
+    ports: dict[str, int] | None,
+    onboard: bool,
+    pool: bool | None,
+) -> None:
+    import contextlib
+    import tempfile
+
     m, uri = setup.mission, setup.uri
     if m.vehicles:
         if parallel:
