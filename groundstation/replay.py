@@ -84,6 +84,11 @@ _VEHICLE_COLORS = (
 )
 
 
+def vehicle_color(j: int) -> tuple[int, int, int]:
+    """The trail colour of the j-th vehicle of several (replay and live view alike)."""
+    return _VEHICLE_COLORS[j % len(_VEHICLE_COLORS)]
+
+
 def blueprint(log: FlightLog, vehicles: dict[str, FlightLog] | None = None) -> rrb.Blueprint:
     """3D scene and events on the left; position vs reference, c, timing and commands right."""
     steps = next((v.steps for v in vehicles.values() if v.steps), ()) if vehicles else log.steps
@@ -193,7 +198,7 @@ def send_log(
         )
         for j, (name, vlog) in enumerate(vehicles.items()):
             a = StepArrays.from_steps(vlog.steps)
-            color = _VEHICLE_COLORS[j % len(_VEHICLE_COLORS)]
+            color = vehicle_color(j)
             send_vehicle_statics(
                 rec,
                 name,

@@ -134,7 +134,10 @@ def test_the_live_web_view_shows_the_vehicle_moving_during_the_flight(tmp_path):
     assert "live view (web):" in out and "steps and" in out
 
 
-async def _foxglove_poses(port: int, proc: subprocess.Popen, seconds: float) -> list[tuple]:
+async def _foxglove_poses(
+    port: int, proc: subprocess.Popen, seconds: float, topics: tuple[str, ...] = ("/cf/pose",)
+) -> dict[str, list[tuple]]:
+    """Subscribe to the pose ``topics``; per topic (log time [ns], x, y, z, flight running)."""
     import websockets
     from foxglove_schemas_protobuf.PoseInFrame_pb2 import PoseInFrame
 
@@ -148,7 +151,8 @@ async def _foxglove_poses(port: int, proc: subprocess.Popen, seconds: float) -> 
         except OSError:
             assert time.monotonic() < end, "the Foxglove server never listened"
             await asyncio.sleep(0.1)
-    poses: list[tuple] = []
+    poses: dict[str, list[tuple]] = {t: [] for t in topics}
+    by_sub: dict[int, str] = {}
     schemas: dict[str, str] = {}
     async with ws:
         while time.monotonic() < end:
@@ -165,16 +169,23 @@ async def _foxglove_poses(port: int, proc: subprocess.Popen, seconds: float) -> 
                 if doc.get("op") == "advertise":
                     channels = {c["topic"]: c for c in doc["channels"]}
                     schemas.update({t: c["schemaName"] for t, c in channels.items()})
-                    if "/cf/pose" in channels:
-                        sub = {"id": 1, "channelId": channels["/cf/pose"]["id"]}
-                        await ws.send(json.dumps({"op": "subscribe", "subscriptions": [sub]}))
+                    subs = []
+                    for topic in topics:
+                        if topic in channels and topic not in by_sub.values():
+                            by_sub[len(by_sub) + 1] = topic
+                            subs.append({"id": len(by_sub), "channelId": channels[topic]["id"]})
+                    if subs:
+                        await ws.send(json.dumps({"op": "subscribe", "subscriptions": subs}))
             elif msg[0] == 1:  # message data: opcode, subscription id, log time [ns], payload
-                _, log_ns = struct.unpack_from("<IQ", msg, 1)
+                sub, log_ns = struct.unpack_from("<IQ", msg, 1)
                 pose = PoseInFrame.FromString(msg[13:]).pose.position
                 running = proc.poll() is None
-                poses.append((log_ns, pose.x, pose.y, pose.z, running))
-    assert schemas.get("/cf/pose") == "foxglove.PoseInFrame"
-    assert schemas.get("/control") == "groundstation.flightlog.Control"  # the log's schemas
+                poses[by_sub[sub]].append((log_ns, pose.x, pose.y, pose.z, running))
+    for topic in topics:
+        assert schemas.get(topic) == "foxglove.PoseInFrame"
+    assert schemas.get(topics[0].replace("/cf/pose", "/control")) == (
+        "groundstation.flightlog.Control"  # the log's schemas
+    )
     return poses
 
 
@@ -187,7 +198,7 @@ def test_a_foxglove_client_receives_poses_during_the_flight(tmp_path):
     )
     try:
         assert _live_line(proc, "foxglove") == f"ws://127.0.0.1:{port}"
-        poses = asyncio.run(_foxglove_poses(port, proc, 120.0))
+        poses = asyncio.run(_foxglove_poses(port, proc, 120.0))["/cf/pose"]
     finally:
         out, err = _finish(proc, 120)
     assert proc.returncode == 0, err[-2000:]
@@ -225,3 +236,36 @@ def test_a_bad_view_or_a_taken_port_exits_2_before_anything_flies(tmp_path):
         )
     assert res.returncode == 2 and "--foxglove-port" in res.stderr and "Traceback" not in res.stderr
     assert not log.exists()
+
+
+def test_a_foxglove_client_receives_every_vehicles_poses_during_a_swarm_flight(tmp_path):
+    """Two vehicles (the shipped lemniscate pair, a 3 s track, lock-step): the live view
+    serves each one's topics (/cf0/cf/pose, /cf1/cf/pose, as in their log) while it flies."""
+    port = _free_port()
+    text = (ROOT / "missions" / "swarm_lemniscate2.toml").read_text()
+    assert "duration_s = 30.0" in text
+    mission = tmp_path / "pair.toml"
+    mission.write_text(text.replace("duration_s = 30.0", "duration_s = 3.0", 1))
+    uris = ["mock://0?x=1.5&y=0&lockstep=1", "mock://1?x=0.0161942&y=0.0161932&lockstep=1"]
+    proc = _start(
+        [str(mission), "--log", str(tmp_path / "f.mcap"), "--uri", uris[0], "--uri", uris[1]]
+        + ["--view", "foxglove", "--foxglove-port", str(port)]
+    )
+    topics = ("/cf0/cf/pose", "/cf1/cf/pose")
+    try:
+        assert _live_line(proc, "foxglove") == f"ws://127.0.0.1:{port}"
+        poses = asyncio.run(_foxglove_poses(port, proc, 120.0, topics))
+    finally:
+        out, err = _finish(proc, 120)
+    assert proc.returncode == 0, err[-2000:]
+    assert "live view (foxglove):" in out
+    starts = []
+    for topic in topics:
+        in_flight = [p for p in poses[topic] if p[4]]
+        assert len(in_flight) > 100, (topic, len(poses[topic]))
+        xyz = np.array([p[1:4] for p in in_flight])
+        assert xyz[:, 2].max() > 0.3  # in the air while we watched
+        stamps = np.array([p[0] for p in poses[topic]], dtype=np.int64)
+        assert np.all(np.diff(stamps) > 0)  # in order, one per step
+        starts.append(xyz[0, :2])
+    assert np.linalg.norm(starts[0] - starts[1]) > 0.5  # two vehicles, not one twice

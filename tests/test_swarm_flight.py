@@ -238,6 +238,33 @@ def test_shipped_swarm_mission_flies(tmp_path, name):
         for entity in ("cf", "trail", "reference_point"):
             assert stats.rows[f"world/{v.name}/{entity}"] == len(vehicles[v.name].steps)
         assert f"position/x/{v.name}/flown" in stats.rows
+    # the live view (fly --view) streams the same per-vehicle entities, batch by batch
+    from groundstation.live.rerun_view import RerunLive
+    from groundstation.live.stream import LiveStream
+
+    live_rec = rr.RecordingStream("test", recording_id="swarm-live")
+    live_rec.memory_recording()
+    sink = RerunLive(
+        live_rec,
+        document="",
+        reference_path=None,
+        fence=None,
+        vehicles={name: None for name in vehicles},
+    )
+    total = sum(len(v.steps) + 1 for v in vehicles.values())
+    stream = LiveStream(sink, view="test", where="memory", capacity=total, batch_s=0.01)
+    for name, vlog in vehicles.items():
+        vehicle_stream = stream.vehicle(name)
+        for step in vlog.steps:
+            vehicle_stream.write_step(step)
+        vehicle_stream.event(0.0, "info", "phase track")
+    live = stream.close()
+    live_rec.disconnect()
+    assert live.error is None and live.steps_dropped == 0
+    assert live.steps_sent == sum(len(v.steps) for v in vehicles.values())
+    for key, n in stats.rows.items():
+        if key.startswith("world/") or key.startswith("position/"):
+            assert sink.rows.get(key) == n, key
 
 
 def test_the_real_time_bench_missions_are_valid_for_up_to_16_vehicles():
@@ -386,7 +413,7 @@ def test_auto_latency_is_estimated_and_used_per_vehicle(crashed_and_delayed):
 
 @pytest.mark.parametrize(
     ("option", "named"),
-    [(["--parallel"], "use --pool"), (["--view", "web"], "--view"), (["--onboard"], "--onboard")],
+    [(["--parallel"], "use --pool"), (["--onboard"], "--onboard")],
 )
 def test_single_vehicle_options_are_refused_before_connecting(tmp_path, option, named):
     result, log, doc = _fly(tmp_path, PAIR, *option)

@@ -256,14 +256,10 @@ def _fly_setup(
                 f"flies {len(m.vehicles)} vehicles: use --pool (whole vehicles per worker, one "
                 "worker per core) or --serial instead"
             )
-        unsupported = [
-            name for name, given in (("--view", view is not None), ("--onboard", onboard)) if given
-        ]
-        if unsupported:
+        if onboard:
             raise UserInputError(
-                f"{', '.join(unsupported)}: for one vehicle only; mission {m.name!r} flies "
-                f"{len(m.vehicles)} vehicles: fly without it and watch the log afterwards "
-                "with `groundstation replay`"
+                f"--onboard: for one vehicle only (it uploads one trajectory and controller); "
+                f"mission {m.name!r} flies {len(m.vehicles)} vehicles: fly it without --onboard"
             )
     elif pool is not None:
         raise UserInputError(
@@ -284,8 +280,16 @@ def _fly_setup(
     if m.vehicles:
         from rich.console import Console
 
+        out = Console()
         _fly_swarm(
-            setup, metrics_path, pool, recover_crash, realtime, Console(stderr=True), Console()
+            setup,
+            metrics_path,
+            pool,
+            recover_crash,
+            realtime,
+            Console(stderr=True),
+            out,
+            _live_starter(live_view, bind, ports or {}, m, out),
         )
         return
     exported = tempfile.TemporaryDirectory(prefix="gs-onboard-") if onboard else None
@@ -330,33 +334,7 @@ def _fly_and_report(
     console = Console(stderr=True)
     out = Console()
 
-    def start_live(writer: Any, metadata: dict[str, str]) -> Any:
-        if live_view is None:
-            return None
-        from groundstation.commands.live_view import start_live_view
-        from groundstation.flight.loop import controlled_axes
-        from groundstation.flightlog.reader import parse_geofence
-
-        live = start_live_view(
-            live_view,
-            bind=bind,
-            ports=ports or {},
-            recording_id=f"flight-{writer.start_time_ns}",
-            axes=[a.value for a in controlled_axes(m.command_mode)],
-            document=_run_document(metadata, m.source_text),
-            reference_path=_track_reference(m),
-            fence=parse_geofence(metadata),
-            start_time_ns=writer.start_time_ns,
-            name=f"groundstation {m.name}",
-        )
-        out.print(
-            f"live view ({live_view.value}): {live.stream.where}  {live.text}",
-            highlight=False,
-            soft_wrap=True,
-        )
-        sys.stdout.flush()
-        writer.add_metadata("live", {"view": live_view.value, "bind": bind})
-        return _LiveSession(live, bind)
+    start_live = _live_starter(live_view, bind, ports, m, out)
 
     run = fly_mission(
         setup,
@@ -389,6 +367,7 @@ def _fly_swarm(
     realtime: bool,
     console: Any,
     out: Any,
+    start_live: Any = None,
 ) -> None:
     from groundstation.commands.summary import summary_lines, summary_table
     from groundstation.flight.mission_run import fly_swarm_mission
@@ -403,6 +382,7 @@ def _fly_swarm(
         executor=None if pool is None else ("pool" if pool else "serial"),
         recover_crash=recover_crash,
         realtime=realtime,
+        start_live=start_live,
         on_phase=lambda name: console.print(
             f"[{m.name}] phase {name}", markup=False, highlight=False
         ),
@@ -425,14 +405,53 @@ def _fly_swarm(
         f"deadlines skipped; compute per tick (all vehicles): median {c['median']:.3f} ms, "
         f"p99 {c['p99']:.3f} ms, max {c['max']:.3f} ms; period error median "
         f"{j['median']:.3f} ms, p99 {j['p99']:.3f} ms, max {j['max']:.3f} ms",
-        f"log: {setup.log_path}",
     ):
         out.print(line, highlight=False, soft_wrap=True)
+    if run.live_stats is not None:
+        out.print(run.live_stats.describe(), highlight=False, soft_wrap=True)
+    out.print(f"log: {setup.log_path}", highlight=False, soft_wrap=True)
     if metrics_path is not None:
         from groundstation.commands.common import write_json
 
         write_json(metrics_path, run.document, what="metrics file")
     run.raise_for_outcome()
+
+
+def _live_starter(live_view: Any, bind: str, ports: dict[str, int], m: Any, out: Any) -> Any:
+    """``start_live(writer, metadata)`` for the flight of mission ``m`` (None without
+    --view): starts the viewer, prints where to open it, and returns the session. A
+    several-vehicle mission's view shows every vehicle with its own reference."""
+
+    def start_live(writer: Any, metadata: dict[str, str]) -> Any:
+        if live_view is None:
+            return None
+        from groundstation.commands.live_view import start_live_view
+        from groundstation.flight.loop import controlled_axes
+        from groundstation.flightlog.reader import parse_geofence
+
+        live = start_live_view(
+            live_view,
+            bind=bind,
+            ports=ports or {},
+            recording_id=f"flight-{writer.start_time_ns}",
+            axes=[a.value for a in controlled_axes(m.command_mode)],
+            document=_run_document(metadata, m.source_text),
+            reference_path=None if m.vehicles else _track_reference(m),
+            fence=parse_geofence(metadata),
+            start_time_ns=writer.start_time_ns,
+            name=f"groundstation {m.name}",
+            vehicles={v.name: _track_reference(v.mission) for v in m.vehicles} or None,
+        )
+        out.print(
+            f"live view ({live_view.value}): {live.stream.where}  {live.text}",
+            highlight=False,
+            soft_wrap=True,
+        )
+        sys.stdout.flush()
+        writer.add_metadata("live", {"view": live_view.value, "bind": bind})
+        return _LiveSession(live, bind)
+
+    return start_live
 
 
 class _LiveSession:
@@ -446,6 +465,11 @@ class _LiveSession:
         from groundstation.live.stream import Tee
 
         return Tee(log, self._live.stream)
+
+    def wrap_vehicle(self, name: str, log: Any) -> Any:
+        from groundstation.live.stream import Tee
+
+        return Tee(log, self._live.stream.vehicle(name))
 
     def close(self) -> tuple[Any, dict[str, str]]:
         stats = self._live.close()

@@ -18,6 +18,7 @@ from __future__ import annotations
 import logging
 import socket
 import subprocess
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from enum import Enum
 from typing import Any
@@ -99,8 +100,11 @@ def start_live_view(
     fence: tuple[np.ndarray, np.ndarray] | None,
     start_time_ns: int,
     name: str,
+    vehicles: Mapping[str, np.ndarray | None] | None = None,
 ) -> LiveView:
-    """Start the viewer side of ``view`` and the stream into it."""
+    """Start the viewer side of ``view`` and the stream into it; ``vehicles``: several
+    vehicles' names and reference paths (their topics and entities; ``reference_path``
+    unused)."""
     host = _connect_host(bind)
     where_net = (
         "this machine only" if _loopback(bind) else f"the network ({bind}), no authentication"
@@ -109,7 +113,11 @@ def start_live_view(
         from groundstation.live.foxglove_view import FoxgloveLive
 
         sink = FoxgloveLive(
-            host=bind, port=ports["--foxglove-port"], start_time_ns=start_time_ns, name=name
+            host=bind,
+            port=ports["--foxglove-port"],
+            start_time_ns=start_time_ns,
+            name=name,
+            vehicles=tuple(vehicles or ()),
         )
         where = f"ws://{host}:{sink.port}"
         text = f"(Foxglove: Open connection → Foxglove WebSocket; {where_net})"
@@ -133,13 +141,14 @@ def start_live_view(
     try:
         _wait_listening(proc, bind, listen)
         url = f"rerun+http://{host}:{grpc}/proxy"
-        sink = RerunLive(
+        sink = RerunLive.connect(
             url,
             recording_id=recording_id,
             axes=axes,
             document=document,
             reference_path=reference_path,
             fence=fence,
+            vehicles=vehicles,
         )
     except BaseException:
         _stop(proc)

@@ -175,9 +175,12 @@ class StatusPanel(Protocol):
 
 
 class LiveSession(Protocol):
-    """A started live view: wraps the flight's log sink, and stops with its metadata."""
+    """A started live view: wraps the flight's log sink (several vehicles: each one's too),
+    and stops with its metadata."""
 
     def wrap(self, log: Any) -> Any: ...
+
+    def wrap_vehicle(self, name: str, log: Any) -> Any: ...
 
     def close(self) -> tuple[Any, dict[str, str]]: ...
 
@@ -573,6 +576,7 @@ class SwarmRun:
     document: dict[str, Any]  # the metrics JSON: "vehicles", "mission", "run"
     interrupts: int
     interrupt_source: str | None
+    live_stats: Any | None = None  # the live view's counters (None: no live view)
 
     def raise_for_outcome(self) -> None:
         """Raise the FlightError of a flight in which some vehicle did not fly its track."""
@@ -663,10 +667,12 @@ def fly_swarm_mission(
     realtime: bool = False,
     on_phase: Callable[[str], None] | None = None,
     notify: Callable[[str], None] | None = None,
+    start_live: Callable[[Any, dict[str, str]], LiveSession | None] | None = None,
 ) -> SwarmRun:
     """Fly a ``[[vehicles]]`` mission: one log, all vehicles in one loop (groundstation.flight
     .swarm); ``executor``: "serial" | "pool" | "auto" overriding ``swarm.executor``;
-    ``recover_crash``: each crashed vehicle gets the crash-recovery request in its preflight.
+    ``recover_crash``: each crashed vehicle gets the crash-recovery request in its preflight;
+    ``start_live(writer, metadata)``: a started live view of all vehicles, or None.
     A vehicle with ``latency_s = "auto"`` has its controllers designed for its own link's
     delay, measured after the preflight (the log's ``latency.<name>``).
 
@@ -691,10 +697,11 @@ def fly_swarm_mission(
     names = tuple(v.name for v in m.vehicles)
     interrupt = Interrupt()
     previous = install_interrupt_handlers(interrupt)
+    metadata = swarm_metadata(setup, executor=chosen)
     try:
         writer = FlightLogWriter.open(
             log_path,
-            metadata=swarm_metadata(setup, executor=chosen),
+            metadata=metadata,
             mission_text=m.source_text,
             mission_name=setup.mission_path.name,
             vehicles=names,
@@ -702,7 +709,17 @@ def fly_swarm_mission(
     except BaseException:
         restore_handlers(previous)
         raise
+    live: LiveSession | None = None
+    if start_live is not None:
+        try:
+            live = start_live(writer, metadata)
+        except BaseException:
+            writer.close()
+            log_path.unlink(missing_ok=True)
+            restore_handlers(previous)
+            raise
     result = None
+    live_stats = None
     never_connected = False
     switch_interval = sys.getswitchinterval()
     sys.setswitchinterval(SWITCH_INTERVAL_S)
@@ -770,6 +787,7 @@ def fly_swarm_mission(
         sidecar = Sidecar(
             writer, on_phase=on_phase, synchronous=all(is_lockstep(u) for u in setup.uris)
         )
+        vehicle_logs = [sidecar.vehicle(n) for n in names]
         try:
             result = run_swarm(
                 mission=m,
@@ -777,8 +795,13 @@ def fly_swarm_mission(
                 horizons=horizons,
                 make_runner=make_runner,
                 executor=chosen,
-                log=sidecar,
-                vehicle_logs=[sidecar.vehicle(n) for n in names],
+                # the live view: a third consumer of the same records, on its own thread
+                log=sidecar if live is None else live.wrap(sidecar),
+                vehicle_logs=vehicle_logs
+                if live is None
+                else [
+                    live.wrap_vehicle(n, log) for n, log in zip(names, vehicle_logs, strict=True)
+                ],
                 interrupt=interrupt,
                 on_phase=sidecar.phase,
                 recover_crash=recover_crash,
@@ -788,7 +811,11 @@ def fly_swarm_mission(
             never_connected = True
             raise
         finally:
-            sidecar.close()
+            sidecar.close()  # everything handed over is written before the log is used
+            if live is not None:
+                live_stats, live_meta = live.close()
+                live = None
+                writer.add_metadata("live", live_meta)
         if sidecar.error is not None:
             raise FlightError(
                 f"the flight log failed during the flight ({type(sidecar.error).__name__}: "
@@ -827,6 +854,8 @@ def fly_swarm_mission(
 
             leave_realtime()
         sys.setswitchinterval(switch_interval)
+        if live is not None:  # the flight failed before it started: stop the viewer
+            live.close()
         writer.close()
         if never_connected:
             log_path.unlink(missing_ok=True)
@@ -839,4 +868,5 @@ def fly_swarm_mission(
         document=doc,
         interrupts=interrupt.count,
         interrupt_source=interrupt.source,
+        live_stats=live_stats,
     )

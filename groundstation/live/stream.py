@@ -9,6 +9,10 @@ whatever is queued and hands it to the sink as one batch, so the viewer
 receives columns (one send per entity and batch) instead of 100 small
 messages a second.
 
+Several vehicles: :meth:`LiveStream.vehicle` gives each vehicle's FlightLog-shaped
+consumer on the same queue; a batch reaches the sink as one ``send`` per vehicle (its
+steps and events, ``vehicle=name``) and one for the mission's own events.
+
 A sink that fails (the viewer went away) stops the stream: the first error
 is kept in :attr:`LiveStream.error`, what comes after it counts as dropped,
 and the flight goes on.
@@ -33,10 +37,17 @@ CAPACITY = 1000
 """Records and events the queue holds (10 s of steps at 100 Hz) before it drops."""
 
 
+Event = tuple[float, str, str]
+"""(t [s, run time], level, text)"""
+
+
 class LiveSink(Protocol):
     """Where a live stream's batches go (a Rerun recording, a Foxglove server)."""
 
-    def send(self, steps: list[StepRecord], events: list[tuple[float, str, str]]) -> None: ...
+    def send(
+        self, steps: list[StepRecord], events: list[Event], vehicle: str | None = None
+    ) -> None:
+        """One batch of one vehicle of several (``vehicle``), or of the only one."""
 
     def close(self) -> None: ...
 
@@ -78,8 +89,8 @@ class LiveStream:
         self._sink = sink
         self.view = view
         self.where = where
-        self._queue: queue.Queue[tuple[StepRecord | None, tuple[float, str, str] | None]] = (
-            queue.Queue(maxsize=capacity)
+        self._queue: queue.Queue[tuple[StepRecord | None, Event | None, str | None]] = queue.Queue(
+            maxsize=capacity
         )
         self._batch_s = batch_s
         self._stop = threading.Event()
@@ -96,48 +107,54 @@ class LiveStream:
         self._thread.start()
 
     # -- the loop's side (control thread) ----------------------------------------------------
-    def write_step(self, record: StepRecord) -> None:
+    def write_step(self, record: StepRecord, vehicle: str | None = None) -> None:
         try:
-            self._queue.put_nowait((record, None))
+            self._queue.put_nowait((record, None, vehicle))
         except queue.Full:
             self.steps_dropped += 1
 
-    def event(self, t: float, level: str, text: str) -> None:
+    def event(self, t: float, level: str, text: str, vehicle: str | None = None) -> None:
         try:
-            self._queue.put_nowait((None, (t, level, text)))
+            self._queue.put_nowait((None, (t, level, text), vehicle))
         except queue.Full:
             self.events_dropped += 1
 
+    def vehicle(self, name: str) -> VehicleStream:
+        """The FlightLog-shaped consumer of one vehicle of several."""
+        return VehicleStream(self, name)
+
     # -- worker ------------------------------------------------------------------------------
     def _drain(self) -> None:
-        steps: list[StepRecord] = []
-        events: list[tuple[float, str, str]] = []
+        groups: dict[str | None, tuple[list[StepRecord], list[Event]]] = {}
         while True:
             try:
-                record, ev = self._queue.get_nowait()
+                record, ev, vehicle = self._queue.get_nowait()
             except queue.Empty:
                 break
+            steps, events = groups.setdefault(vehicle, ([], []))
             if record is not None:
                 steps.append(record)
             elif ev is not None:
                 events.append(ev)
-        if not steps and not events:
+        if not groups:
             return
-        if self.error is not None:
-            self._lost_steps += len(steps)
-            self._lost_events += len(events)
-            return
-        try:
-            self._sink.send(steps, events)
-        except Exception as exc:  # noqa: BLE001 - the flight goes on without its viewer
-            logger.warning("live view stopped: %s", exc)
-            self.error = exc
-            self._lost_steps += len(steps)
-            self._lost_events += len(events)
-            return
-        self.steps_sent += len(steps)
-        self.events_sent += len(events)
-        self.batches += 1
+        for vehicle, (steps, events) in groups.items():
+            if self.error is not None:
+                self._lost_steps += len(steps)
+                self._lost_events += len(events)
+                continue
+            try:
+                self._sink.send(steps, events, vehicle)
+            except Exception as exc:  # noqa: BLE001 - the flight goes on without its viewer
+                logger.warning("live view stopped: %s", exc)
+                self.error = exc
+                self._lost_steps += len(steps)
+                self._lost_events += len(events)
+                continue
+            self.steps_sent += len(steps)
+            self.events_sent += len(events)
+        if self.error is None:
+            self.batches += 1
 
     def _work(self) -> None:
         while not self._stop.wait(self._batch_s):
@@ -164,6 +181,20 @@ class LiveStream:
             batches=self.batches,
             error=None if self.error is None else f"{type(self.error).__name__}: {self.error}",
         )
+
+
+class VehicleStream:
+    """One vehicle's side of a :class:`LiveStream` (``write_step``, ``event``)."""
+
+    def __init__(self, stream: LiveStream, name: str) -> None:
+        self._stream = stream
+        self.name = name
+
+    def write_step(self, record: StepRecord) -> None:
+        self._stream.write_step(record, self.name)
+
+    def event(self, t: float, level: str, text: str) -> None:
+        self._stream.event(t, level, text, self.name)
 
 
 class Tee:
