@@ -19,6 +19,12 @@ the reference never lags wall time and nothing is sent twice in a burst).
 The period error ``(t_k - t_{k-1}) - Ts`` of the tick start times measures
 the jitter. Compute time is measured with ``time.perf_counter`` even on a
 lock-step clock.
+
+One loop flies one vehicle or several (:func:`run_ticks` over a list of
+:class:`FlightLoop`; several vehicles add their rules of landing all,
+groundstation.flight.swarm): each vehicle's part of a tick is
+:meth:`FlightLoop.decide`, :meth:`FlightLoop.control`, :meth:`FlightLoop.send`
+and :meth:`FlightLoop.record`, the one place that decides what a vehicle does.
 """
 
 from __future__ import annotations
@@ -28,9 +34,9 @@ import logging
 import math
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
-from typing import NoReturn, Protocol, runtime_checkable
+from typing import Any, NoReturn, Protocol, runtime_checkable
 
 import numpy as np
 
@@ -309,6 +315,13 @@ class FlightLoop:
         # inside the tick that starts a landing would overrun it.
         preset = mission.controller.options.preset
         self.safety = {a: SafetyController(a.value, preset) for a in self.controlled}
+        # The tick's part (prepare, then run_ticks): the machine's state, the controllers
+        # flying now (the runner, the safety LQRs of a failsafe landing; None: the pool's),
+        # this tick's pose, whether the motors still run.
+        self.state = replace(initial_state(mission, Ts), mode=Mode.TAKEOFF)
+        self.current: AxisRunner | None = runner
+        self.pose: PoseSample | None = None
+        self.active = False
 
     # -- helpers ------------------------------------------------------------------------
     def _t(self) -> float:
@@ -474,232 +487,442 @@ class FlightLoop:
         for level, text in action.events:
             self._event(level, text)
 
+    # -- one vehicle's part of a tick ---------------------------------------------------
+    # The timed loop (run_ticks) calls these for every vehicle it flies, one vehicle or
+    # several: this is the one place that decides what a vehicle does on a tick.
+    def prepare(self, state: FlightState, plan: ReferencePlan, *, pooled: bool = False) -> None:
+        """Ready to fly ``plan`` from ``state`` (armed); ``pooled``: a vehicle pool steps the
+        nominal plan's controllers (:meth:`control` is given their outputs)."""
+        self.state = start(state, plan)
+        self.current = None if pooled else self.runner
+        self.active = True
+        self.pose = None
+        if not pooled and tuple(self.runner.axes) != tuple(self.controlled):
+            raise ValueError(
+                f"runner axes {self.runner.axes} differ from the controlled axes {self.controlled}"
+            )
+
+    def decide(self, t_run: float, ticks: int, swarm: str | None = None) -> tuple[Tick, Action]:
+        """Read this vehicle's inputs (pose: :attr:`pose`, read at the tick's start) and step
+        its machine; ``ticks``: periods since the previous tick; ``swarm``: why all land."""
+        d = self.driver
+        if self.delegate is not None:
+            ticks = self.delegate.ticks(self.state, ticks)
+        inputs = Tick(
+            t=t_run,
+            now=self.clock.now(),
+            ticks=ticks,
+            pose=self.pose,
+            battery_v=self.battery.update(d.battery_v()),
+            link_lost=d.link_lost(),
+            interrupts=self.interrupt.count if self.interrupt.is_set() else 0,
+            interrupt_source=self.interrupt.source,
+            vehicle=d.vehicle_status(),
+            swarm=swarm,
+        )
+        self.state, action = step(self.state, inputs)
+        self._apply(action)
+        if self.delegate is not None and action.kind is not ActionKind.FLY:
+            self.delegate.release()
+        if action.kind is ActionKind.FLY and action.new_plan:
+            self.current = SafetyAxes(self.controlled, action.plan, self.safety)
+        return inputs, action
+
+    def wants_pool(self, action: Action) -> bool:
+        """This flying tick's nominal controllers run in the vehicle pool."""
+        return action.kind is ActionKind.FLY and self.current is None
+
+    def axis_states(self) -> np.ndarray:
+        """(n_axes, 2) [m, m/s] of the controlled axes from this tick's pose."""
+        assert self.pose is not None  # a flying tick has a pose
+        return _axis_states(self.pose, self.controlled)
+
+    def control(
+        self,
+        inputs: Tick,
+        action: Action,
+        states: np.ndarray | None = None,
+        pooled: tuple[ControlOutput, ...] | str | None = None,
+    ) -> tuple[Action, Command | None, tuple[AxisStep, ...]]:
+        """The command of this tick and what each axis did (a flying tick: the controllers
+        on ``action.plan`` at ``action.k``, the cascade; any other: the machine's command).
+        ``states``: :meth:`axis_states` if already taken; ``pooled``: the pool's outputs (or
+        its error) for a pooled vehicle. A controller that raises or gives a non-finite
+        input is the controller failsafe: the machine lands with the safety LQRs, now."""
+        if action.kind is not ActionKind.FLY:
+            return action, action.command, ()
+        if states is None:
+            states = self.axis_states()
+        pose = self.pose
+        assert pose is not None
+        try:
+            if self.current is None:
+                if isinstance(pooled, str) or pooled is None:
+                    raise RuntimeError(pooled or "vehicle pool: no outputs for this vehicle")
+                outputs = pooled
+            else:
+                delegated = None
+                if self.delegate is not None:
+                    delegated = self.delegate.outputs(action)
+                outputs = (
+                    delegated
+                    if delegated is not None
+                    else self.current.step(states, action.plan.row(action.k))
+                )
+            bad = [
+                a.value
+                for a, o in zip(self.controlled, outputs, strict=True)
+                if not math.isfinite(o.u)
+            ]
+            if bad:
+                raise FloatingPointError(f"non-finite input on axis {', '.join(bad)}")
+        except Exception as exc:  # noqa: BLE001 - any controller failure lands
+            failed = replace(inputs, ticks=0, controller_error=f"{type(exc).__name__}: {exc}")
+            self.state, action = step(self.state, failed)
+            self._apply(action)
+            self.current = SafetyAxes(self.controlled, action.plan, self.safety)
+            outputs = self.current.step(states, action.plan.row(action.k))
+        if self._map_check_pending:
+            if action.mode is Mode.TRACK:
+                self._check_thrust_map()
+            else:
+                self._note_motor_report()
+        if self._calibrate and action.mode is Mode.TRACK:
+            self._calibrate_thrust()
+        if not self._ceiling_told:
+            self._tell_ceiling()
+        plan, k = action.plan, action.k
+        command = self._command(
+            dict(zip(self.controlled, outputs, strict=True)),
+            pose,
+            float(plan.positions[k, 2]),
+            track=action.mode is Mode.TRACK,
+        )
+        axes_steps = tuple(
+            AxisStep(
+                axis=a,
+                state=states[i],
+                reference=np.array(plan.buffers[AXES.index(a)][plan.row(k)]),
+                output=outputs[i],
+            )
+            for i, a in enumerate(self.controlled)
+        )
+        return action, command, axes_steps
+
+    def stop(self) -> None:
+        """The machine stopped the motors: send the stop, no more ticks."""
+        self._send(None)
+        self.active = False
+
+    def send(self, inputs: Tick, action: Action, command: Command | None) -> bool:
+        """Send this tick's command and count it; False: the link was lost while sending
+        (the machine stopped the motors, no more ticks)."""
+        self._enter(action.mode.value)
+        if not self._send(command):
+            lost = replace(inputs, ticks=0, link_lost="link lost while sending a setpoint")
+            self.state, action = step(self.state, lost)
+            self._apply(action)
+            self.active = False
+            return False
+        if command is not None:
+            self.stats.control_actions += 1
+            if action.mode is Mode.TRACK:
+                self.stats.track_actions += 1
+        return True
+
+    def record(
+        self,
+        inputs: Tick,
+        action: Action,
+        command: Command | None,
+        axes_steps: tuple[AxisStep, ...],
+        *,
+        compute_s: float,
+        period_s: float,
+        overrun: bool,
+    ) -> None:
+        """Log this tick's step (and show it); a stopping action was this vehicle's last."""
+        shown = self.state.last_pose
+        kr = min(action.k, action.plan.length - 1)
+        ref_p = action.plan.positions[kr]
+        record = StepRecord(
+            t=inputs.t,
+            phase=action.mode.value,
+            position=np.array(shown.position) if shown is not None else np.full(3, np.nan),
+            velocity=np.array(shown.velocity) if shown is not None else np.full(3, np.nan),
+            quaternion=np.array(shown.quaternion)
+            if shown is not None
+            else np.array([0.0, 0.0, 0.0, 1.0]),
+            reference_position=np.array(ref_p),
+            reference_velocity=np.array(action.plan.velocities[kr]),
+            axes=axes_steps,
+            command=command,
+            compute_s=compute_s,
+            period_s=period_s,
+            overrun=overrun,
+        )
+        self.records.append(record)
+        self.log.write_step(record)
+        if self.status is not None:
+            err = float(np.linalg.norm(shown.position - ref_p)) if shown is not None else math.nan
+            self.status(
+                StatusSnapshot(
+                    t=inputs.t,
+                    phase=action.mode.value,
+                    position_error_m=err,
+                    interpolation={s.axis.value: s.output.c for s in axes_steps},
+                    compute_ms=compute_s * 1e3,
+                    battery_v=inputs.battery_v,
+                    control_actions=self.stats.control_actions,
+                    overruns=self.stats.overruns,
+                )
+            )
+        if action.kind is ActionKind.STOP:
+            self.active = False
+
     # -- the loop -----------------------------------------------------------------------
     def run(self, plan: ReferencePlan, state: FlightState | None = None) -> FlightState:
         """Fly ``plan`` (take off → … → land) tick by tick; returns once the motors are off.
 
         ``state``: the machine's state after arming (default: a fresh one, armed).
-        The cyclic garbage collector is paused for the flight: a full collection
-        over everything a flight keeps (records, TOCs, designs) was measured to
-        stall one controller step by 63 ms. Objects alive at take-off are frozen
-        (never scanned again; freezing is a list splice, no scan) and the young
-        generations are collected every ``GC_EVERY`` ticks, right after the command
-        went out. The flight's one full collection is :func:`run_mission`'s, before
-        arming: it holds the interpreter lock, so cflib's receive threads stop with
-        it (0.14 s measured on a loaded machine over UDP), which inside the take-off
-        made the pose look stale. The first tick still waits until a fresh pose is
-        in (:meth:`_await_fresh_pose`), whatever delayed it.
+        The timed loop is :func:`fly_loops` with this one vehicle.
         """
         if state is None:
             state = replace(initial_state(self.mission, self.Ts), mode=Mode.TAKEOFF)
-        state = start(state, plan)
-        # Under --realtime: above the flight's other threads (they exist by now).
-        refused = promote_current_thread()
-        if refused is not None:
-            self._event("warning", refused)
-        enabled = gc.isenabled()
-        gc.freeze()
-        gc.disable()
+        self.prepare(state, plan)
         try:
-            self._await_fresh_pose()
-            self.state = self._run(state)
+            fly_loops([self], self.clock, self.t0, TickStats(), Ts=self.Ts)
         finally:
             if self.delegate is not None:
                 self.delegate.release()
-            gc.unfreeze()
-            if enabled:
-                gc.enable()
         return self.state
 
-    def _await_fresh_pose(self) -> None:
-        """Wait (flight clock, at most ``stale_pose_s`` + FRESH_WAIT_S) for a pose younger
-        than FRESH_POSE_S; the first tick then judges staleness as usual."""
-        end = self.clock.now() + self.mission.failsafe.stale_pose_s + FRESH_WAIT_S
-        while True:
-            pose = self.driver.latest_pose()
-            now = self.clock.now()
-            if pose is not None and now - pose.t <= FRESH_POSE_S:
-                return
-            if now >= end or self.interrupt.is_set() or self.driver.link_lost() is not None:
-                return
-            self.clock.sleep_until(min(end, now + 0.002))
 
-    def _run(self, state: FlightState) -> FlightState:
-        """Sleep to the deadline, read, step the machine, carry out its action, log."""
-        Ts = self.Ts
-        runner: AxisRunner = self.runner
-        if tuple(runner.axes) != tuple(self.controlled):
-            raise ValueError(
-                f"runner axes {runner.axes} differ from the controlled axes {self.controlled}"
-            )
-        deadline = self.clock.now()
-        t_prev = math.nan
-        ticks = 0
-        while True:
-            self.clock.sleep_until(deadline)
-            tick_deadline = deadline
-            t_now = self.clock.now()
-            tick_start = time.perf_counter()
-            period = t_now - t_prev if math.isfinite(t_prev) else Ts
-            if math.isfinite(t_prev):
-                self.stats.period_errors_s.append(period - Ts)
-            t_prev = t_now
-            t_run = t_now - self.t0
+@dataclass
+class TickStats:
+    """The timed loop's own timing (a tick covers every vehicle flown in it)."""
 
-            pose = self.driver.latest_pose()
-            if self.delegate is not None:
-                ticks = self.delegate.ticks(state, ticks)
-            inputs = Tick(
-                t=t_run,
-                now=t_now,
-                ticks=ticks,
-                pose=pose,
-                battery_v=self.battery.update(self.driver.battery_v()),
-                link_lost=self.driver.link_lost(),
-                interrupts=self.interrupt.count if self.interrupt.is_set() else 0,
-                interrupt_source=self.interrupt.source,
-                vehicle=self.driver.vehicle_status(),
-            )
-            state, action = step(state, inputs)
-            self._apply(action)
-            if self.delegate is not None and action.kind is not ActionKind.FLY:
-                self.delegate.release()
-            if action.kind is ActionKind.STOP and state.mode is Mode.STOPPED:
-                self._send(None)
+    ticks: int = 0
+    overruns: int = 0
+    skipped_deadlines: int = 0
+    compute_s: list[float] = field(default_factory=list)  # [s] per tick, all vehicles
+    period_errors_s: list[float] = field(default_factory=list)  # (t_k - t_{k-1}) - Ts
+
+    def compute(self) -> TimingStats:
+        return TimingStats.from_seconds(self.compute_s)
+
+    def jitter(self) -> TimingStats:
+        return TimingStats.from_seconds(np.abs(np.asarray(self.period_errors_s, dtype=float)))
+
+
+class VehiclesPool(Protocol):
+    """Steps the nominal controllers of several vehicles (groundstation.flight.vehicle_pool)."""
+
+    def step(
+        self, requests: Sequence[tuple[int, np.ndarray, int]]
+    ) -> dict[int, tuple[ControlOutput, ...] | str]: ...
+
+
+class TickRules(Protocol):
+    """What several vehicles add to a tick: why all of them land (groundstation.flight.swarm)."""
+
+    reason: str | None  # why all land, once decided (sticky), None until then
+
+    def before(self, loops: Sequence[FlightLoop]) -> None:
+        """At the tick's start, poses read (the separation of every pair)."""
+        ...
+
+    def decided(self, loop: FlightLoop, action: Action) -> None:
+        """After one vehicle's machine stepped."""
+        ...
+
+    def lost(self, loop: FlightLoop) -> None:
+        """One vehicle's link was lost while sending."""
+        ...
+
+
+def fly_loops(
+    loops: Sequence[FlightLoop],
+    clock: Clock,
+    t0: float,
+    stats: TickStats,
+    *,
+    pool: VehiclesPool | None = None,
+    rules: TickRules | None = None,
+    event: Callable[[str, str], None] | None = None,
+    Ts: float = TS,
+) -> None:
+    """Fly every prepared loop (:meth:`FlightLoop.prepare`) until all motors are off.
+
+    Under --realtime the control thread goes above the flight's other threads (they exist
+    by now). The cyclic garbage collector is paused for the flight: a full collection over
+    everything a flight keeps (records, TOCs, designs) was measured to stall one controller
+    step by 63 ms. Objects alive at take-off are frozen (never scanned again; freezing is a
+    list splice, no scan) and the young generations are collected every ``GC_EVERY``
+    ticks, after the commands went out. The flight's one full collection is before arming
+    (:func:`run_mission`): it holds the interpreter lock, so cflib's receive threads stop
+    with it (0.14 s measured on a loaded machine over UDP), which inside the take-off made
+    the pose look stale. The first tick still waits until every pose is fresh
+    (:func:`_await_fresh_poses`), whatever delayed it. ``event(level, text)``: where a
+    refused promotion is told (default: the first vehicle's log).
+    """
+    refused = promote_current_thread()
+    if refused is not None:
+        (event or loops[0]._event)("warning", refused)
+    enabled = gc.isenabled()
+    gc.freeze()
+    gc.disable()
+    try:
+        _await_fresh_poses(loops, clock, loops[0].mission.failsafe.stale_pose_s)
+        run_ticks(loops, clock, t0, stats, pool=pool, rules=rules, Ts=Ts)
+    finally:
+        gc.unfreeze()
+        if enabled:
+            gc.enable()
+
+
+def _await_fresh_poses(loops: Sequence[FlightLoop], clock: Clock, stale_s: float) -> None:
+    """Wait (flight clock, at most ``stale_s`` + FRESH_WAIT_S) until every vehicle's pose is
+    younger than FRESH_POSE_S (or its link is lost); the first tick then judges staleness as
+    usual."""
+    end = clock.now() + stale_s + FRESH_WAIT_S
+    while True:
+        fresh = True
+        for loop in loops:
+            d = loop.driver
+            pose = d.latest_pose()
+            if d.link_lost() is None and (pose is None or d.clock.now() - pose.t > FRESH_POSE_S):
+                fresh = False
                 break
+        now = clock.now()
+        if fresh or now >= end or loops[0].interrupt.is_set():
+            return
+        clock.sleep_until(min(end, now + 0.002))
 
-            axes_steps: tuple[AxisStep, ...] = ()
-            command: Command | None = action.command
-            if action.kind is ActionKind.FLY:
-                if action.new_plan:
-                    runner = SafetyAxes(tuple(self.controlled), action.plan, self.safety)
-                states = _axis_states(pose, self.controlled)
+
+def run_ticks(
+    loops: Sequence[FlightLoop],
+    clock: Clock,
+    t0: float,
+    stats: TickStats,
+    *,
+    pool: VehiclesPool | None = None,
+    rules: TickRules | None = None,
+    Ts: float = TS,
+) -> None:
+    """The timed loop: sleep to the deadline, then for every vehicle still flying read its
+    pose, step its machine, run its controllers (here, or one round trip to the pool for all
+    pooled ones), send, and log; until every vehicle's motors are off.
+
+    ``loops[i]`` is vehicle ``i`` (its index in the pool); ``clock`` is the one the
+    deadlines are on (run time ``t = clock.now() - t0``); ``rules``: several vehicles' rules
+    of landing all. The tick's compute (all vehicles) and the overrun flag are shared.
+    """
+    index = {id(loop): i for i, loop in enumerate(loops)}
+    deadline = clock.now()
+    t_prev = math.nan
+    ticks = 0
+    while True:
+        active = [loop for loop in loops if loop.active]
+        if not active:
+            return
+        clock.sleep_until(deadline)
+        tick_deadline = deadline
+        t_now = clock.now()
+        tick_start = time.perf_counter()
+        period = t_now - t_prev if math.isfinite(t_prev) else Ts
+        if math.isfinite(t_prev):
+            stats.period_errors_s.append(period - Ts)
+            for loop in active:
+                loop.stats.period_errors_s.append(period - Ts)
+        t_prev = t_now
+        t_run = t_now - t0
+        for loop in active:
+            loop.pose = loop.driver.latest_pose()
+        if rules is not None:
+            rules.before(loops)
+        # ---- every machine steps -------------------------------------------------------------
+        decided: list[tuple[FlightLoop, Tick, Action]] = []
+        for loop in active:
+            inputs, action = loop.decide(t_run, ticks, rules.reason if rules else None)
+            if rules is not None:
+                rules.decided(loop, action)
+            decided.append((loop, inputs, action))
+        # ---- the pool's controllers, one round trip for all pooled vehicles ------------------
+        states: dict[int, np.ndarray] = {}
+        pooled: dict[int, Any] = {}
+        if pool is not None:
+            requests = []
+            for loop, _, action in decided:
+                if loop.wants_pool(action):
+                    i = index[id(loop)]
+                    states[i] = loop.axis_states()
+                    requests.append((i, states[i], action.plan.row(action.k)))
+            if requests:
                 try:
-                    delegated = None
-                    if self.delegate is not None:
-                        delegated = self.delegate.outputs(action)
-                    outputs = (
-                        delegated
-                        if delegated is not None
-                        else runner.step(states, action.plan.row(action.k))
-                    )
-                    bad = [
-                        a.value
-                        for a, o in zip(self.controlled, outputs, strict=True)
-                        if not math.isfinite(o.u)
-                    ]
-                    if bad:
-                        raise FloatingPointError(f"non-finite input on axis {', '.join(bad)}")
-                except Exception as exc:  # noqa: BLE001 - any controller failure lands
-                    failed = replace(
-                        inputs, ticks=0, controller_error=f"{type(exc).__name__}: {exc}"
-                    )
-                    state, action = step(state, failed)
-                    self._apply(action)
-                    runner = SafetyAxes(tuple(self.controlled), action.plan, self.safety)
-                    outputs = runner.step(states, action.plan.row(action.k))
-                if self._map_check_pending:
-                    if action.mode is Mode.TRACK:
-                        self._check_thrust_map()
-                    else:
-                        self._note_motor_report()
-                if self._calibrate and action.mode is Mode.TRACK:
-                    self._calibrate_thrust()
-                if not self._ceiling_told:
-                    self._tell_ceiling()
-                plan, k = action.plan, action.k
-                command = self._command(
-                    dict(zip(self.controlled, outputs, strict=True)),
-                    pose,
-                    float(plan.positions[k, 2]),
-                    track=action.mode is Mode.TRACK,
-                )
-                axes_steps = tuple(
-                    AxisStep(
-                        axis=a,
-                        state=states[i],
-                        reference=np.array(plan.buffers[AXES.index(a)][plan.row(k)]),
-                        output=outputs[i],
-                    )
-                    for i, a in enumerate(self.controlled)
-                )
-            phase = action.mode.value
-            self._enter(phase)
-            if not self._send(command):
-                lost = replace(inputs, ticks=0, link_lost="link lost while sending a setpoint")
-                state, action = step(state, lost)
-                self._apply(action)
-                break
-            if command is not None:
-                self.stats.control_actions += 1
-                if action.mode is Mode.TRACK:
-                    self.stats.track_actions += 1
-            compute = time.perf_counter() - tick_start
-            next_deadline = deadline + Ts
-            t_end = self.clock.now()
-            overrun = t_end > next_deadline
-            shown = state.last_pose
-            kr = min(action.k, action.plan.length - 1)
-            ref_p = action.plan.positions[kr]
-            ref_v = action.plan.velocities[kr]
-            record = StepRecord(
-                t=t_run,
-                phase=phase,
-                position=np.array(shown.position) if shown is not None else np.full(3, np.nan),
-                velocity=np.array(shown.velocity) if shown is not None else np.full(3, np.nan),
-                quaternion=np.array(shown.quaternion)
-                if shown is not None
-                else np.array([0.0, 0.0, 0.0, 1.0]),
-                reference_position=np.array(ref_p),
-                reference_velocity=np.array(ref_v),
-                axes=axes_steps,
-                command=command,
+                    pooled = pool.step(requests)
+                except Exception as exc:  # noqa: BLE001 - a broken pool lands its vehicles
+                    pooled = {
+                        i: f"vehicle pool: {type(exc).__name__}: {exc}" for i, _, _ in requests
+                    }
+        # ---- every vehicle's command ---------------------------------------------------------
+        commands: list[tuple[FlightLoop, Tick, Action, Command | None, tuple[AxisStep, ...]]] = []
+        for loop, inputs, action in decided:
+            if action.kind is ActionKind.STOP and loop.state.mode is Mode.STOPPED:
+                loop.stop()
+                continue
+            i = index[id(loop)]
+            action, command, axes_steps = loop.control(inputs, action, states.get(i), pooled.get(i))
+            commands.append((loop, inputs, action, command, axes_steps))
+        # ---- send every command, then log ----------------------------------------------------
+        sent = []
+        for loop, inputs, action, command, axes_steps in commands:
+            if loop.send(inputs, action, command):
+                sent.append((loop, inputs, action, command, axes_steps))
+            elif rules is not None:
+                rules.lost(loop)
+        compute = time.perf_counter() - tick_start
+        stats.compute_s.append(compute)
+        stats.ticks += 1
+        next_deadline = deadline + Ts
+        t_end = clock.now()
+        overrun = t_end > next_deadline
+        for loop, inputs, action, command, axes_steps in sent:
+            loop.record(
+                inputs,
+                action,
+                command,
+                axes_steps,
                 compute_s=compute,
                 period_s=period,
                 overrun=overrun,
             )
-            self.records.append(record)
-            self.log.write_step(record)
-            if self.status is not None:
-                err = (
-                    float(np.linalg.norm(shown.position - ref_p)) if shown is not None else math.nan
-                )
-                self.status(
-                    StatusSnapshot(
-                        t=t_run,
-                        phase=phase,
-                        position_error_m=err,
-                        interpolation={s.axis.value: s.output.c for s in axes_steps},
-                        compute_ms=compute * 1e3,
-                        battery_v=inputs.battery_v,
-                        control_actions=self.stats.control_actions,
-                        overruns=self.stats.overruns,
-                    )
-                )
-            if action.kind is ActionKind.STOP:
-                break
-            if self.stats.control_actions % GC_EVERY == 0:
-                gc.collect(1)
-            # ---- next deadline ---------------------------------------------------------------
-            deadline = next_deadline
-            ticks = 1
-            if overrun:
-                self.stats.overruns += 1
-                skipped = 0
-                now = self.clock.now()
-                while deadline <= now:
-                    deadline += Ts
-                    skipped += 1
-                ticks += skipped
-                self.stats.skipped_deadlines += skipped
+        if stats.ticks % GC_EVERY == 0:
+            gc.collect(1)
+        # ---- next deadline ---------------------------------------------------------------
+        deadline = next_deadline
+        ticks = 1
+        if overrun:
+            stats.overruns += 1
+            skipped = 0
+            now = clock.now()
+            while deadline <= now:
+                deadline += Ts
+                skipped += 1
+            ticks += skipped
+            stats.skipped_deadlines += skipped
+            flying = [loop for loop in loops if loop.active]
+            for loop in flying:
+                loop.stats.overruns += 1
+                loop.stats.skipped_deadlines += skipped
+            if flying:
                 late = t_now - tick_deadline
-                self._event(
+                flying[0]._event(
                     "warning",
                     f"overrun at t = {t_run:.3f} s: tick started {late * 1e3:.2f} ms after its "
                     f"deadline and took {(t_end - t_now) * 1e3:.2f} ms; "
                     f"{skipped} deadline(s) skipped",
                 )
-        return state
 
 
 class NotConnectedError(FlightError):

@@ -15,7 +15,9 @@ vehicle's own :class:`FlightState` (groundstation.flight.machine, as one vehicle
 step the controllers of the vehicles that fly their nominal plan, serially or in the
 vehicle pool (groundstation.flight.vehicle_pool), and the safety LQRs of those landing
 after a failsafe here; send every command; log each vehicle's step on its own topics.
-A vehicle whose machine stopped its motors gets no more ticks.
+A vehicle whose machine stopped its motors gets no more ticks. The loop is one vehicle's
+(groundstation.flight.loop.run_ticks, each vehicle a FlightLoop); this module adds the
+rules of landing all and the together-or-not-at-all start.
 
 Failsafes: a vehicle's own failsafe (geofence, stale pose, controller, battery, its
 supervisor) lands or stops that vehicle only. Two vehicles closer than
@@ -33,26 +35,21 @@ from __future__ import annotations
 
 import gc
 import math
-import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
 from groundstation.control.interruptible import DesignCancelled
-from groundstation.control.model import TS
 from groundstation.core.clock import Clock
-from groundstation.core.command import Command
+from groundstation.core.command import CommandMode
 from groundstation.core.errors import FlightError
 from groundstation.drivers.base import Cancelled, Driver, PoseSample, PreflightInfo, VehicleStatus
 from groundstation.flight.failsafe import FailsafeReason, Response
 from groundstation.flight.loop import (
     ARM_CONFIRM_S,
     AXES,
-    FRESH_POSE_S,
-    FRESH_WAIT_S,
-    GC_EVERY,
     RECOVER_WAIT_S,
     AxisRunner,
     FlightLog,
@@ -60,31 +57,25 @@ from groundstation.flight.loop import (
     FlightResult,
     Interrupt,
     NotConnectedError,
-    SafetyAxes,
-    _axis_states,
+    TickStats,
     _wait_vehicle,
     controlled_axes,
+    fly_loops,
 )
 from groundstation.flight.machine import (
-    ActionKind,
+    Action,
     ArmDone,
     Connected,
-    FlightState,
     Mode,
     PreflightDone,
-    Tick,
     completed,
     initial_state,
     preflight_problems,
-    start,
     step,
 )
 from groundstation.flight.phases import swarm_plans
-from groundstation.flight.realtime import promote_current_thread
 from groundstation.flight.vehicle_pool import VehicleControllers, VehiclePool
-from groundstation.metrics import TimingStats
 from groundstation.mission import Mission
-from groundstation.records import AxisStep, StepRecord
 
 POOL_FROM_VEHICLES: dict[str, int] = {"mpc": 8, "mpcmb": 16}
 """``executor = "auto"``: the pool from this many vehicles on when every vehicle flies this
@@ -139,30 +130,13 @@ class SwarmVehicle:
     uri: str
 
 
-@dataclass
-class SwarmStats:
-    """The shared loop's timing (a tick covers every vehicle)."""
-
-    ticks: int = 0
-    overruns: int = 0
-    skipped_deadlines: int = 0
-    compute_s: list[float] = field(default_factory=list)  # [s] per tick, all vehicles
-    period_errors_s: list[float] = field(default_factory=list)  # (t_k - t_{k-1}) - Ts
-
-    def compute(self) -> TimingStats:
-        return TimingStats.from_seconds(self.compute_s)
-
-    def jitter(self) -> TimingStats:
-        return TimingStats.from_seconds(np.abs(np.asarray(self.period_errors_s, dtype=float)))
-
-
 @dataclass(frozen=True)
 class SwarmResult:
     """How a several-vehicle flight ended: each vehicle's result, and the shared loop's."""
 
     names: tuple[str, ...]
     results: tuple[FlightResult, ...]  # one per vehicle, in mission order
-    stats: SwarmStats
+    stats: TickStats
     executor: str  # "serial" | "pool"
     workers: int  # pool workers (0 serial)
     swarm_failsafe: str | None  # why all were landed (separation, a lost link), if so
@@ -171,19 +145,6 @@ class SwarmResult:
     def completed(self) -> bool:
         """Every vehicle flew its whole track and landed, with no failsafe."""
         return all(r.completed for r in self.results)
-
-
-class _Flyer:
-    """One vehicle in the loop: its FlightLoop's helpers (commands, calibration, events,
-    counters, records), its machine state and its current controllers."""
-
-    def __init__(self, v: SwarmVehicle, loop: FlightLoop, state: FlightState) -> None:
-        self.v = v
-        self.loop = loop
-        self.state = state
-        self.local: AxisRunner | None = loop.runner  # None: the pool steps it
-        self.active = True
-        self.pose: PoseSample | None = None
 
 
 def run_swarm(
@@ -244,9 +205,9 @@ def run_swarm(
     armed: list[int] = []
     pool: VehiclePool | None = None
     runners: list[AxisRunner | None] = [None] * n
-    flyers: list[_Flyer] = []
-    stats = SwarmStats()
-    swarm_reason: str | None = None
+    loops: list[FlightLoop] = []
+    stats = TickStats()
+    rules: _SwarmRules | None = None
     try:
         phase(Mode.CONNECT)
         for i, v in enumerate(vehicles):
@@ -386,23 +347,10 @@ def run_swarm(
                 t0=t0 + clock.offsets[i],
                 interrupt=interrupt,
             )
-            f = _Flyer(v, loop, start(states[i], plans[i]))
-            if pool is not None:
-                f.local = None
-            flyers.append(f)
-        refused_rt = promote_current_thread()
-        if refused_rt is not None:
-            event("warning", refused_rt)
-        enabled = gc.isenabled()
-        gc.freeze()
-        gc.disable()
-        try:
-            _await_fresh_poses(flyers, clock, fs.stale_pose_s, interrupt)
-            swarm_reason = _fly(mission, flyers, clock, t0, pool, interrupt, stats)
-        finally:
-            gc.unfreeze()
-            if enabled:
-                gc.enable()
+            loop.prepare(states[i], plans[i], pooled=pool is not None)
+            loops.append(loop)
+        rules = _SwarmRules(mission, [v.name for v in vehicles], loops)
+        fly_loops(loops, clock, t0, stats, pool=pool, rules=rules, event=event)
     finally:
         for i in armed:
             d = vehicles[i].driver
@@ -423,17 +371,22 @@ def run_swarm(
                 close()
     results = tuple(
         FlightResult(
-            completed=completed(f.state),
-            failsafe=f.loop.failsafe,
-            records=f.loop.records,
-            stats=f.loop.stats,
+            completed=completed(loop.state),
+            failsafe=loop.failsafe,
+            records=loop.records,
+            stats=loop.stats,
             preflight=infos[i],
-            phases_reached=("connect", "preflight", "arm", *f.loop.phases_reached),
-            battery_v=f.loop.battery.value,
-            final_mode=f.state.mode.value,
-            thrust_calibration=f.loop.thrust_calibration,
+            phases_reached=("connect", "preflight", "arm", *loop.phases_reached),
+            battery_v=loop.battery.value,
+            final_mode=loop.state.mode.value,
+            thrust_calibration=loop.thrust_calibration,
+            thrust_limit_n=loop.thrust_limit_n()
+            if loop.mission.command_mode is CommandMode.THRUST
+            else math.nan,
+            motor_lag_gain=loop.motor_lag.gain if loop.motor_lag is not None else math.nan,
+            thrust_map_check=loop.thrust_map_check,
         )
-        for i, f in enumerate(flyers)
+        for i, loop in enumerate(loops)
     )
     return SwarmResult(
         names=tuple(v.name for v in vehicles),
@@ -441,7 +394,7 @@ def run_swarm(
         stats=stats,
         executor=executor,
         workers=pool.workers if pool is not None else 0,
-        swarm_failsafe=swarm_reason,
+        swarm_failsafe=rules.reason if rules is not None else None,
     )
 
 
@@ -473,23 +426,6 @@ class _NoRunner:
         raise RuntimeError("a pooled vehicle's controllers run in the vehicle pool")
 
 
-def _await_fresh_poses(
-    flyers: list[_Flyer], clock: SwarmClock, stale_s: float, interrupt: Interrupt
-) -> None:
-    """As one vehicle's first tick does, for all: wait until every pose is fresh (bounded)."""
-    end = clock.now() + stale_s + FRESH_WAIT_S
-    while clock.now() < end and not interrupt.is_set():
-        fresh = True
-        for f in flyers:
-            d = f.v.driver
-            pose = d.latest_pose()
-            if d.link_lost() is None and (pose is None or d.clock.now() - pose.t > FRESH_POSE_S):
-                fresh = False
-        if fresh:
-            return
-        clock.sleep_until(min(end, clock.now() + 0.002))
-
-
 def separation_breach(
     names: Sequence[str],
     positions: Sequence[np.ndarray | None],
@@ -512,231 +448,51 @@ def separation_breach(
 _AIRBORNE = frozenset({Mode.TAKEOFF, Mode.TRANSIT, Mode.TRACK, Mode.LAND, Mode.BLIND_LAND})
 
 
-def _fly(
-    mission: Mission,
-    flyers: list[_Flyer],
-    clock: SwarmClock,
-    t0: float,
-    pool: VehiclePool | None,
-    interrupt: Interrupt,
-    stats: SwarmStats,
-) -> str | None:
-    """The shared loop; returns why all vehicles were landed (None: not for that)."""
-    Ts = TS
-    d_min = mission.min_separation_m
-    land_all_on_link = mission.swarm.lost_link == "land-all"
-    names = [f.v.name for f in flyers]
-    swarm: str | None = None
-    deadline = clock.now()
-    t_prev = math.nan
-    ticks = 0
-    while any(f.active for f in flyers):
-        clock.sleep_until(deadline)
-        tick_deadline = deadline
-        t_now = clock.now()
-        tick_start = time.perf_counter()
-        period = t_now - t_prev if math.isfinite(t_prev) else Ts
-        if math.isfinite(t_prev):
-            stats.period_errors_s.append(period - Ts)
-            for f in flyers:
-                if f.active:
-                    f.loop.stats.period_errors_s.append(period - Ts)
-        t_prev = t_now
-        t_run = t_now - t0
-        active = [f for f in flyers if f.active]
-        for f in active:
-            f.pose = f.v.driver.latest_pose()
-        if swarm is None and len(flyers) > 1:
-            breach = separation_breach(
-                names,
-                [f.pose.position if f.pose is not None else None for f in flyers],
-                [f.active and f.state.mode in _AIRBORNE and f.state.airborne for f in flyers],
-                d_min,
+class _SwarmRules:
+    """Why all vehicles land (:class:`groundstation.flight.loop.TickRules`): two measured
+    positions closer than ``min_separation_m`` (at least one vehicle airborne), or a lost
+    link with ``swarm.lost_link = "land-all"``. Once decided, it stays."""
+
+    def __init__(self, mission: Mission, names: Sequence[str], loops: Sequence[FlightLoop]) -> None:
+        self.names = tuple(names)
+        self._loops = list(loops)
+        self.d_min = mission.min_separation_m
+        self.land_all_on_link = mission.swarm.lost_link == "land-all"
+        self.reason: str | None = None
+
+    def before(self, loops: Sequence[FlightLoop]) -> None:
+        if self.reason is not None or len(loops) < 2:
+            return
+        breach = separation_breach(
+            self.names,
+            [lp.pose.position if lp.pose is not None else None for lp in loops],
+            [lp.active and lp.state.mode in _AIRBORNE and lp.state.airborne for lp in loops],
+            self.d_min,
+        )
+        if breach is not None:
+            a, b, d = breach
+            self.reason = (
+                f"vehicles {a} and {b} are {d:.3f} m apart, less than "
+                f"min_separation_m = {self.d_min:g} m: all land"
             )
-            if breach is not None:
-                a, b, d = breach
-                swarm = (
-                    f"vehicles {a} and {b} are {d:.3f} m apart, less than "
-                    f"min_separation_m = {d_min:g} m: all land"
-                )
-        # ---- every machine steps -------------------------------------------------------------
-        decided: list[tuple[_Flyer, Tick, Any]] = []
-        for f in active:
-            d = f.v.driver
-            loop = f.loop
-            inputs = Tick(
-                t=t_run,
-                now=d.clock.now(),
-                ticks=ticks,
-                pose=f.pose,
-                battery_v=loop.battery.update(d.battery_v()),
-                link_lost=d.link_lost(),
-                interrupts=interrupt.count if interrupt.is_set() else 0,
-                interrupt_source=interrupt.source,
-                vehicle=d.vehicle_status(),
-                swarm=swarm,
-            )
-            f.state, action = step(f.state, inputs)
-            loop._apply(action)
-            if (
-                land_all_on_link
-                and swarm is None
-                and any(ev.reason is FailsafeReason.LOST_LINK for ev in action.failsafes)
-            ):
-                swarm = (
-                    f"vehicle {f.v.name}'s link is lost (swarm.lost_link = 'land-all'): all land"
-                )
-            decided.append((f, inputs, action))
-        # ---- controllers: the pool for nominal plans, here for the rest ----------------------
-        requests = []
-        for f, _, action in decided:
-            if action.kind is not ActionKind.FLY:
-                continue
-            if action.new_plan:
-                f.local = SafetyAxes(tuple(f.loop.controlled), action.plan, f.loop.safety)
-            if f.local is None:
-                states = _axis_states(f.pose, f.loop.controlled)
-                requests.append((flyers.index(f), states, action.plan.row(action.k)))
-        pooled: dict[int, Any] = {}
-        if requests and pool is not None:
-            try:
-                pooled = pool.step(requests)
-            except Exception as exc:  # noqa: BLE001 - a broken pool lands its vehicles
-                pooled = {i: f"vehicle pool: {type(exc).__name__}: {exc}" for i, _, _ in requests}
-        commands: list[tuple[_Flyer, Tick, Any, Command | None, tuple[AxisStep, ...]]] = []
-        for f, inputs, action in decided:
-            if action.kind is ActionKind.STOP and f.state.mode is Mode.STOPPED:
-                f.loop._send(None)
-                f.active = False
-                continue
-            axes_steps: tuple[AxisStep, ...] = ()
-            command: Command | None = action.command
-            if action.kind is ActionKind.FLY:
-                loop = f.loop
-                states = _axis_states(f.pose, loop.controlled)
-                outputs: Any
-                try:
-                    if f.local is None:
-                        outputs = pooled[flyers.index(f)]
-                        if isinstance(outputs, str):
-                            raise RuntimeError(outputs)
-                    else:
-                        outputs = f.local.step(states, action.plan.row(action.k))
-                    bad = [
-                        a.value
-                        for a, o in zip(loop.controlled, outputs, strict=True)
-                        if not math.isfinite(o.u)
-                    ]
-                    if bad:
-                        raise FloatingPointError(f"non-finite input on axis {', '.join(bad)}")
-                except Exception as exc:  # noqa: BLE001 - any controller failure lands it
-                    failed = replace(
-                        inputs, ticks=0, controller_error=f"{type(exc).__name__}: {exc}"
-                    )
-                    f.state, action = step(f.state, failed)
-                    loop._apply(action)
-                    f.local = SafetyAxes(tuple(loop.controlled), action.plan, loop.safety)
-                    outputs = f.local.step(states, action.plan.row(action.k))
-                if loop._calibrate and action.mode is Mode.TRACK:
-                    loop._calibrate_thrust()
-                plan, k = action.plan, action.k
-                command = loop._command(
-                    dict(zip(loop.controlled, outputs, strict=True)),
-                    f.pose,
-                    float(plan.positions[k, 2]),
-                )
-                axes_steps = tuple(
-                    AxisStep(
-                        axis=a,
-                        state=states[j],
-                        reference=np.array(plan.buffers[AXES.index(a)][plan.row(k)]),
-                        output=outputs[j],
-                    )
-                    for j, a in enumerate(loop.controlled)
-                )
-            commands.append((f, inputs, action, command, axes_steps))
-        # ---- send every command, then log ----------------------------------------------------
-        sent: list[tuple[_Flyer, Any, Command | None, tuple[AxisStep, ...]]] = []
-        for f, inputs, action, command, axes_steps in commands:
-            loop = f.loop
-            loop._enter(action.mode.value)
-            if not loop._send(command):
-                lost = replace(inputs, ticks=0, link_lost="link lost while sending a setpoint")
-                f.state, action = step(f.state, lost)
-                loop._apply(action)
-                f.active = False
-                if land_all_on_link and swarm is None:
-                    swarm = (
-                        f"vehicle {f.v.name}'s link is lost (swarm.lost_link = 'land-all'): "
-                        "all land"
-                    )
-                continue
-            if command is not None:
-                loop.stats.control_actions += 1
-                if action.mode is Mode.TRACK:
-                    loop.stats.track_actions += 1
-            sent.append((f, action, command, axes_steps))
-        compute = time.perf_counter() - tick_start
-        stats.compute_s.append(compute)
-        stats.ticks += 1
-        next_deadline = deadline + Ts
-        overrun = clock.now() > next_deadline
-        for f, action, command, axes_steps in sent:
-            shown = f.state.last_pose
-            kr = min(action.k, action.plan.length - 1)
-            record = StepRecord(
-                t=t_run,
-                phase=action.mode.value,
-                position=np.array(shown.position) if shown is not None else np.full(3, np.nan),
-                velocity=np.array(shown.velocity) if shown is not None else np.full(3, np.nan),
-                quaternion=np.array(shown.quaternion)
-                if shown is not None
-                else np.array([0.0, 0.0, 0.0, 1.0]),
-                reference_position=np.array(action.plan.positions[kr]),
-                reference_velocity=np.array(action.plan.velocities[kr]),
-                axes=axes_steps,
-                command=command,
-                compute_s=compute,
-                period_s=period,
-                overrun=overrun,
-            )
-            f.loop.records.append(record)
-            f.loop.log.write_step(record)
-            if action.kind is ActionKind.STOP:
-                f.active = False
-        if stats.ticks % GC_EVERY == 0:
-            gc.collect(1)
-        deadline = next_deadline
-        ticks = 1
-        if overrun:
-            stats.overruns += 1
-            skipped = 0
-            now = clock.now()
-            while deadline <= now:
-                deadline += Ts
-                skipped += 1
-            ticks += skipped
-            stats.skipped_deadlines += skipped
-            for f in flyers:
-                if f.active:
-                    f.loop.stats.overruns += 1
-                    f.loop.stats.skipped_deadlines += skipped
-            late = t_now - tick_deadline
-            if flyers:
-                flyers[0].loop.log.event(
-                    t_run,
-                    "warning",
-                    f"overrun at t = {t_run:.3f} s: tick started {late * 1e3:.2f} ms after its "
-                    f"deadline; {skipped} deadline(s) skipped",
-                )
-    return swarm
+
+    def decided(self, loop: FlightLoop, action: Action) -> None:
+        if any(ev.reason is FailsafeReason.LOST_LINK for ev in action.failsafes):
+            self.lost(loop)
+
+    def lost(self, loop: FlightLoop) -> None:
+        if self.land_all_on_link and self.reason is None:
+            name = self.names[self._index(loop)]
+            self.reason = f"vehicle {name}'s link is lost (swarm.lost_link = 'land-all'): all land"
+
+    def _index(self, loop: FlightLoop) -> int:
+        return self._loops.index(loop)
 
 
 __all__ = [
     "POOL_FROM_VEHICLES",
     "SwarmClock",
     "SwarmResult",
-    "SwarmStats",
     "SwarmVehicle",
     "choose_executor",
     "run_swarm",
