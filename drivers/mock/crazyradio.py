@@ -66,9 +66,11 @@ ESB_OVERHEAD_BITS = 8 * (1 + 5 + 2) + 9
 [bytes] and the 9-bit packet control field."""
 ARD_STEPS = {"250K": (0, 0, 8, 16, 24, 32), "1M": (15, 32), "2M": (5, 32)}
 """Ack payload bytes that fit each 250 µs step of the retransmit delay (radio.c ardStep)."""
-CATCH_UP_S = 2e-3
-"""[s] how far a dongle's time line may lag the wall clock and still be caught up (a late
-wake-up of the sleeping thread does not lower the packet rate)."""
+CATCH_UP_S = 20e-3
+"""[s] how far a dongle's time line may lag the wall clock and still be caught up: the
+simulation shares the host's cores with cflib, and a thread that wakes late (a loaded
+machine) then runs its transfers back to back until it is on time again, so the packet
+rate stays the modelled one on average."""
 UNPLUGGED_TIMEOUT_S = 1.0
 """[s] a transfer on a dongle whose simulation ended waits cflib's USB timeout, then fails."""
 
