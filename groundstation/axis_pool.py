@@ -29,7 +29,6 @@ from __future__ import annotations
 import importlib
 import logging
 import multiprocessing as mp
-import os
 import struct
 import time
 from collections.abc import Callable, Mapping, Sequence
@@ -49,7 +48,7 @@ from groundstation.control.controller import (
 from groundstation.control.latency import DelayPredictor, delay_ticks
 from groundstation.control.model import TS, Axis, axis_model
 from groundstation.core.errors import DesignError
-from groundstation.workers import stop_workers
+from groundstation.workers import single_thread_env, stop_workers
 
 logger = logging.getLogger(__name__)
 
@@ -59,11 +58,6 @@ _REQUEST = struct.Struct("<qdd")  # k, p, v
 _REPLY = struct.Struct("<dBdBd")  # u, status index, c, branch index, solve_time_s
 _STATUSES = tuple(ControlStatus)
 _BRANCHES = tuple(EicBranch)
-_SINGLE_THREAD_ENV = {
-    "OPENBLAS_NUM_THREADS": "1",
-    "OMP_NUM_THREADS": "1",
-    "MKL_NUM_THREADS": "1",
-}
 _STOP = b"q"
 _RESET = b"r"
 
@@ -213,34 +207,27 @@ class AxisPool:
         ctx = mp.get_context("spawn")
         self._conns: list[Any] = []
         self._procs: list[Any] = []
-        saved = {k: os.environ.get(k) for k in _SINGLE_THREAD_ENV}
-        os.environ.update(_SINGLE_THREAD_ENV)  # inherited by the spawned workers only
         try:
-            for axis in self.axes:
-                parent, child = ctx.Pipe(duplex=True)
-                proc = ctx.Process(
-                    target=_worker,
-                    args=(
-                        child,
-                        ControllerKind(kind),
-                        axis,
-                        options,
-                        np.asarray(references[axis]),
-                        factory,
-                    ),
-                    name=f"axis-{axis.value}",
-                    daemon=True,
-                )
-                proc.start()
-                child.close()
-                self._conns.append(parent)
-                self._procs.append(proc)
-            for k, v in saved.items():
-                if v is None:
-                    os.environ.pop(k, None)
-                else:
-                    os.environ[k] = v
-            saved = {}
+            with single_thread_env():  # inherited by the spawned workers only
+                for axis in self.axes:
+                    parent, child = ctx.Pipe(duplex=True)
+                    proc = ctx.Process(
+                        target=_worker,
+                        args=(
+                            child,
+                            ControllerKind(kind),
+                            axis,
+                            options,
+                            np.asarray(references[axis]),
+                            factory,
+                        ),
+                        name=f"axis-{axis.value}",
+                        daemon=True,
+                    )
+                    proc.start()
+                    child.close()
+                    self._conns.append(parent)
+                    self._procs.append(proc)
             horizons = []
             deadline = time.monotonic() + start_timeout_s
             for axis, conn in zip(self.axes, self._conns, strict=True):
@@ -257,12 +244,6 @@ class AxisPool:
         except BaseException:
             self.close()
             raise
-        finally:
-            for k, v in saved.items():
-                if v is None:
-                    os.environ.pop(k, None)
-                else:
-                    os.environ[k] = v
 
     def step(self, states: NDArray[np.float64], k: int) -> tuple[ControlOutput, ...]:
         pack = _REQUEST.pack

@@ -1,10 +1,33 @@
-"""Shutting down a set of persistent worker processes joined by pipes."""
+"""Starting and shutting down a set of persistent worker processes joined by pipes."""
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+import os
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
 from multiprocessing.connection import Connection
 from multiprocessing.process import BaseProcess
+
+SINGLE_THREAD_ENV = {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+
+
+@contextmanager
+def single_thread_env() -> Iterator[None]:
+    """Set :data:`SINGLE_THREAD_ENV` while the block runs, then restore the environment.
+
+    Processes spawned inside the block inherit one BLAS/OpenMP thread each (one core per
+    worker); this process's own libraries, already loaded, keep their thread counts.
+    """
+    saved = {k: os.environ.get(k) for k in SINGLE_THREAD_ENV}
+    os.environ.update(SINGLE_THREAD_ENV)
+    try:
+        yield
+    finally:
+        for k, v in saved.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
 
 
 def stop_workers(

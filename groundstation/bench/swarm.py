@@ -38,7 +38,7 @@ from numpy.typing import NDArray
 from groundstation.control.controller import AxisController, ControllerKind, ControllerOptions
 from groundstation.control.model import TS, Axis, axis_model
 from groundstation.trajectory import ReferenceBuffer, lab_mission
-from groundstation.workers import stop_workers
+from groundstation.workers import single_thread_env, stop_workers
 
 AXES = (Axis.X, Axis.Y, Axis.Z)
 SHIFT_S = 2.6
@@ -58,7 +58,6 @@ KINDS: tuple[ControllerKind, ...] = (
     ControllerKind.MPC,
     ControllerKind.MPCMB,
 )
-_SINGLE_THREAD_ENV = {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
 _RESET = -1  # tick index of the message that resets a worker's vehicles
 
 
@@ -202,31 +201,24 @@ class VehiclePool:
         self.groups = [list(range(w, n, workers)) for w in range(workers)]
         self.conns: list[Any] = []
         self.procs: list[Any] = []
-        saved = {k: os.environ.get(k) for k in _SINGLE_THREAD_ENV}
-        os.environ.update(_SINGLE_THREAD_ENV)  # one core per worker: no BLAS threads
-        try:
-            for g in self.groups:
-                parent, child = ctx.Pipe()
-                p = ctx.Process(target=_worker, args=(child, g, kind, options), daemon=True)
-                p.start()
-                child.close()
-                self.conns.append(parent)
-                self.procs.append(p)
-            for c in self.conns:
-                if not c.poll(900.0):
-                    raise RuntimeError("a pool worker did not start within 900 s")
-                tag = c.recv()
-                if tag != "ready":
-                    raise RuntimeError(f"a pool worker failed to design its vehicles: {tag}")
-        except BaseException:
-            self.close()
-            raise
-        finally:
-            for k, v in saved.items():
-                if v is None:
-                    os.environ.pop(k, None)
-                else:
-                    os.environ[k] = v
+        with single_thread_env():  # one core per worker: no BLAS threads
+            try:
+                for g in self.groups:
+                    parent, child = ctx.Pipe()
+                    p = ctx.Process(target=_worker, args=(child, g, kind, options), daemon=True)
+                    p.start()
+                    child.close()
+                    self.conns.append(parent)
+                    self.procs.append(p)
+                for c in self.conns:
+                    if not c.poll(900.0):
+                        raise RuntimeError("a pool worker did not start within 900 s")
+                    tag = c.recv()
+                    if tag != "ready":
+                        raise RuntimeError(f"a pool worker failed to design its vehicles: {tag}")
+            except BaseException:
+                self.close()
+                raise
 
     def reset(self) -> None:
         """Reset every worker's vehicles (controllers and states)."""

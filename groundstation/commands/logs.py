@@ -153,14 +153,7 @@ def info(
         typer.echo(json.dumps(out, indent=2, default=_json_default))
     else:
         _print_info(log_path, log, out, metrics, recorded, diffs, per_vehicle)
-    if not log.complete:
-        typer.secho(
-            f"{log_path} is damaged or cut off ({log.damage}); shown: its intact part. "
-            f"Repair it with `groundstation logs recover {log_path}`.",
-            fg=typer.colors.YELLOW,
-            err=True,
-        )
-        raise typer.Exit(1)
+    _damaged_exit(log_path, log, what="shown")
 
 
 def _print_info(

@@ -28,47 +28,30 @@ from groundstation.control.controller import (
     EicBranch,
 )
 from groundstation.control.design import AxisDesign
-from groundstation.control.ic import SET_TOL, interpolated_input
+from groundstation.control.ic import SET_TOL, HighLowLaws, interpolated_input
 from groundstation.control.interpolation import interpolation_solver
-from groundstation.control.lqr_tracker import check_window, flat_preview_gain, window_rows_for
+from groundstation.control.lqr_tracker import check_window
 
 logger = logging.getLogger(__name__)
 
 
-class EicController:
+class EicController(HighLowLaws):
     """eIC: high preview tracker, medium and low setpoint LQRs, two LPs (AxisController)."""
 
     kind = ControllerKind.EIC
 
     def __init__(self, design: AxisDesign, *, lp_method: str = "auto") -> None:
-        opts = design.options
+        super().__init__(design)
         high, med, low = design.high, design.medium, design.low
-        self.design = design
-        self.design_key = design.key  # the design cache key, = the flight log's design hash
-        self.window_rows = window_rows_for(opts.horizon, opts.preview_window)
-        self._window_shape = (self.window_rows, 2)
-        self._kh0, self._kh1 = (float(v) for v in high.K)
         self._km0, self._km1 = (float(v) for v in med.K)
-        self._kl0, self._kl1 = (float(v) for v in low.K)
-        self._kh = (self._kh0, self._kh1)
         self._km = (self._km0, self._km1)
-        self._kl = (self._kl0, self._kl1)
-        self._gain_h = flat_preview_gain(high.preview, opts.preview_window)
         self._sp_m = np.array(med.setpoint)
         self._sp_l = np.array(low.setpoint)
-        self._Fh = np.asfortranarray(high.omega.F)  # column-major: faster matrix-vector
-        self._buf_h = np.empty(self._Fh.shape[0])
-        self._gh = np.ascontiguousarray(high.omega.g) + SET_TOL
         self._Fm = np.asfortranarray(med.omega.F)
         self._buf_m = np.empty(self._Fm.shape[0])
         self._gm = np.ascontiguousarray(med.omega.g) + SET_TOL
         self._lp_mh = interpolation_solver(med.omega, high.omega, method=lp_method)
         self._lp_lm = interpolation_solver(low.omega, med.omega, method=lp_method)
-        self._zero = np.zeros(2)
-        self._u_max = float(design.model.u_max)
-
-    def reset(self) -> None:
-        """Stateless: nothing to forget."""
 
     def step(self, x: NDArray[np.float64], window: NDArray[np.float64]) -> ControlOutput:
         t0 = time.perf_counter()

@@ -60,12 +60,14 @@ def interpolated_input(
     return min(max(u, -u_max), u_max)
 
 
-class IcController:
-    """IC between the high-gain and the low-gain preview trackers (AxisController)."""
+class HighLowLaws:
+    """What IC and eIC hold alike: the window, the high and low gains, ``Ω_h``, ``u_max``.
 
-    kind = ControllerKind.IC
+    The high law is the preview tracker ``u_h = -K_h x + L_h R_k``; ``Ω_h = {F_h e ≤ g_h}``
+    is kept column-major with ``SET_TOL`` added to ``g_h``. Both controllers are stateless.
+    """
 
-    def __init__(self, design: AxisDesign, *, lp_method: str = "auto") -> None:
+    def __init__(self, design: AxisDesign) -> None:
         opts = design.options
         high, low = design.high, design.low
         self.design = design
@@ -76,16 +78,25 @@ class IcController:
         self._kl0, self._kl1 = (float(v) for v in low.K)
         self._kh, self._kl = (self._kh0, self._kh1), (self._kl0, self._kl1)
         self._gain_h = flat_preview_gain(high.preview, opts.preview_window)
-        self._gain_l = flat_preview_gain(low.preview, opts.preview_window)
         self._Fh = np.asfortranarray(high.omega.F)  # column-major: faster matrix-vector
         self._buf_h = np.empty(self._Fh.shape[0])
         self._gh = np.ascontiguousarray(high.omega.g) + SET_TOL
-        self._lp = interpolation_solver(low.omega, high.omega, method=lp_method)
         self._zero = np.zeros(2)
         self._u_max = float(design.model.u_max)
 
     def reset(self) -> None:
         """Stateless: nothing to forget."""
+
+
+class IcController(HighLowLaws):
+    """IC between the high-gain and the low-gain preview trackers (AxisController)."""
+
+    kind = ControllerKind.IC
+
+    def __init__(self, design: AxisDesign, *, lp_method: str = "auto") -> None:
+        super().__init__(design)
+        self._gain_l = flat_preview_gain(design.low.preview, design.options.preview_window)
+        self._lp = interpolation_solver(design.low.omega, design.high.omega, method=lp_method)
 
     def step(self, x: NDArray[np.float64], window: NDArray[np.float64]) -> ControlOutput:
         t0 = time.perf_counter()

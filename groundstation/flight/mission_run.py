@@ -379,6 +379,44 @@ def _no_panel() -> Iterator[None]:
     yield None
 
 
+def _enter_realtime(writer: Any, notify: Callable[[str], None] | None) -> None:
+    """Enter the real-time policy; the report goes to ``notify`` and into the log."""
+    from groundstation.flight.realtime import enter_realtime
+
+    report = enter_realtime()
+    if notify is not None:
+        notify(report.describe())
+    writer.add_metadata("realtime", {"report": report.describe()})
+
+
+def _end_flight(
+    writer: Any,
+    log_path: Path,
+    *,
+    realtime: bool,
+    switch_interval: float,
+    never_connected: bool,
+    previous: dict[int, Any],
+    live: Any = None,
+) -> None:
+    """Undo what a flight set up: real time, the switch interval, a live view still open,
+    the log, the signal handlers.
+
+    The log of a flight that never connected is removed (nothing flew, nothing measured).
+    """
+    if realtime:
+        from groundstation.flight.realtime import leave_realtime
+
+        leave_realtime()
+    sys.setswitchinterval(switch_interval)
+    if live is not None:
+        live.close()
+    writer.close()
+    if never_connected:
+        log_path.unlink(missing_ok=True)
+    restore_handlers(previous)
+
+
 def fly_mission(
     setup: FlightSetup,
     *,
@@ -483,13 +521,8 @@ def fly_mission(
     sys.setswitchinterval(SWITCH_INTERVAL_S)
     try:
         if realtime:
-            from groundstation.flight.realtime import enter_realtime
-
             # Before the link opens: the threads started from here on inherit the policy.
-            report = enter_realtime()
-            if notify is not None:
-                notify(report.describe())
-            writer.add_metadata("realtime", {"report": report.describe()})
+            _enter_realtime(writer, notify)
         driver = CflibDriver(uri, thrust_map=ThrustCommandMap(m.vehicle.thrust_map))
         with (status_panel or _no_panel)() as panel:
             # Log writes and the status panel leave the control thread (real time only).
@@ -545,15 +578,14 @@ def fly_mission(
         # flight contract: a flight that never connected writes no log).
         raise NotConnectedError(f"{exc}; no log written") from None
     finally:
-        if realtime:
-            from groundstation.flight.realtime import leave_realtime
-
-            leave_realtime()
-        sys.setswitchinterval(switch_interval)
-        writer.close()
-        if never_connected:
-            log_path.unlink(missing_ok=True)
-        restore_handlers(previous)
+        _end_flight(
+            writer,
+            log_path,
+            realtime=realtime,
+            switch_interval=switch_interval,
+            never_connected=never_connected,
+            previous=previous,
+        )
     return MissionRun(
         setup=setup,
         result=result,
@@ -744,12 +776,7 @@ def fly_swarm_mission(
                 },
             )
         if realtime:
-            from groundstation.flight.realtime import enter_realtime
-
-            report = enter_realtime()
-            if notify is not None:
-                notify(report.describe())
-            writer.add_metadata("realtime", {"report": report.describe()})
+            _enter_realtime(writer, notify)
         vehicles = [
             SwarmVehicle(
                 name=v.name,
@@ -849,17 +876,15 @@ def fly_swarm_mission(
     except NotConnectedError as exc:
         raise NotConnectedError(f"{exc}; no log written") from None
     finally:
-        if realtime:
-            from groundstation.flight.realtime import leave_realtime
-
-            leave_realtime()
-        sys.setswitchinterval(switch_interval)
-        if live is not None:  # the flight failed before it started: stop the viewer
-            live.close()
-        writer.close()
-        if never_connected:
-            log_path.unlink(missing_ok=True)
-        restore_handlers(previous)
+        _end_flight(
+            writer,
+            log_path,
+            realtime=realtime,
+            switch_interval=switch_interval,
+            never_connected=never_connected,
+            previous=previous,
+            live=live,  # not None: the flight failed before it started: stop the viewer
+        )
     return SwarmRun(
         setup=setup,
         result=result,

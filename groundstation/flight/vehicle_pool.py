@@ -25,9 +25,7 @@ from numpy.typing import NDArray
 
 from groundstation.control.controller import ControllerKind, ControllerOptions, ControlOutput
 from groundstation.control.model import Axis
-from groundstation.workers import stop_workers
-
-SINGLE_THREAD_ENV = {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+from groundstation.workers import single_thread_env, stop_workers
 
 
 @dataclass(frozen=True)
@@ -101,25 +99,18 @@ class VehiclePool:
         ctx = mp.get_context("spawn")
         self._conns: list[Any] = []
         self._procs: list[Any] = []
-        saved = {k: os.environ.get(k) for k in SINGLE_THREAD_ENV}
-        os.environ.update(SINGLE_THREAD_ENV)  # inherited by the spawned workers only
-        try:
-            for g in groups:
-                parent, child = ctx.Pipe()
-                p = ctx.Process(target=_worker, args=(child, g), daemon=True)
-                p.start()
-                child.close()
-                self._conns.append(parent)
-                self._procs.append(p)
-        except BaseException:
-            self.close()
-            raise
-        finally:
-            for k, v in saved.items():
-                if v is None:
-                    os.environ.pop(k, None)
-                else:
-                    os.environ[k] = v
+        with single_thread_env():  # inherited by the spawned workers only
+            try:
+                for g in groups:
+                    parent, child = ctx.Pipe()
+                    p = ctx.Process(target=_worker, args=(child, g), daemon=True)
+                    p.start()
+                    child.close()
+                    self._conns.append(parent)
+                    self._procs.append(p)
+            except BaseException:
+                self.close()
+                raise
         try:
             deadline = time.monotonic() + start_timeout_s
             for conn in self._conns:

@@ -190,9 +190,10 @@ class HostLibrary:
         )
         return (self._f2a[0], self._f2a[1]), self._ph.value, self._pl.value
 
-    def step_bits(self, k: int, x: NDArray[np.float32], yaw: float) -> list[int]:
-        """gsic_step at sample k: the 13 outputs the MCU harness prints, as bit patterns
-        (u×3, c×3, branch | status << 8 ×3, roll, pitch, thrust, thrust command)."""
+    def _gsic_step(
+        self, k: int, x: NDArray[np.float32], yaw: float
+    ) -> tuple[ctypes.Array[Output], AttitudeThrust]:
+        """gsic_step at sample k: its three per-axis outputs and the attitude-thrust command."""
         assert self._traj is not None
         xs = np.ascontiguousarray(x, dtype=np.float32)
         outs = (Output * 3)()
@@ -205,6 +206,12 @@ class HostLibrary:
             ctypes.byref(outs),
             ctypes.byref(cmd),
         )
+        return outs, cmd
+
+    def step_bits(self, k: int, x: NDArray[np.float32], yaw: float) -> list[int]:
+        """gsic_step at sample k: the 13 outputs the MCU harness prints, as bit patterns
+        (u×3, c×3, branch | status << 8 ×3, roll, pitch, thrust, thrust command)."""
+        outs, cmd = self._gsic_step(k, x, yaw)
         pwm = self.lib.gsic_thrust_command(cmd.thrust)
         floats = [o.u for o in outs] + [o.c for o in outs]
         tail = [cmd.roll, cmd.pitch, cmd.thrust, pwm]
@@ -219,18 +226,7 @@ class HostLibrary:
         """gsic_step at sample k of the bound pieces, x (3, 2) in axis coordinates, yaw
         [rad]: per axis (u, c, branch, status), then roll, pitch [rad] and the thrust
         command [PWM]."""
-        assert self._traj is not None
-        xs = np.ascontiguousarray(x, dtype=np.float32)
-        outs = (Output * 3)()
-        cmd = AttitudeThrust()
-        self.lib.gsic_step(
-            ctypes.byref(self._traj),
-            k,
-            xs.ctypes.data_as(ctypes.POINTER(ctypes.c_float)),
-            float(np.float32(yaw)),
-            ctypes.byref(outs),
-            ctypes.byref(cmd),
-        )
+        outs, cmd = self._gsic_step(k, x, yaw)
         per_axis = [(o.u, o.c, int(o.branch), int(o.status)) for o in outs]
         return per_axis, cmd.roll, cmd.pitch, float(self.lib.gsic_thrust_command(cmd.thrust))
 
