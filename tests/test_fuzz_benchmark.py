@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import subprocess
 import sys
 
@@ -43,6 +44,9 @@ def test_fuzz_run_prints_its_table(tmp_path):
             "fuzz",
             "--only",
             "logs-verify",
+            # the crafted logs: test_fuzz_flightlog.py and test_flightlog_limits.py; here the
+            # runner and its table (one process per input)
+            "--skip-crafted",
             "--inputs",
             "1",
             "--json",
@@ -54,4 +58,4 @@ def test_fuzz_run_prints_its_table(tmp_path):
     )
     assert done.returncode == 0, done.stderr
     assert "logs-verify" in done.stdout and "peak RSS MB" in done.stdout
-    assert '"inputs": 1' in out.read_text()
+    assert json.loads(out.read_text())["logs-verify"]["inputs"] == 1

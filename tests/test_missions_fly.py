@@ -8,11 +8,14 @@ time. The log of every flight must verify and hold every tick of every phase.
 from __future__ import annotations
 
 import json
+from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
-from typer.testing import CliRunner
+from typer.testing import CliRunner, Result
 
 from groundstation.cli import app
 from groundstation.drivers.mock import get_simulated_crazyflie
@@ -29,14 +32,41 @@ MISSIONS = sorted(
 LOCKSTEP = "mock://0?lockstep=1"
 
 
+@dataclass(frozen=True)
+class Flown:
+    """One lock-step ``fly`` of a mission: the CLI's result, its log and metrics files, and
+    the simulated Crazyflie it flew (looked up right after the flight)."""
+
+    result: Result
+    log: Path
+    metrics: Path
+    sim: Any
+
+
+@pytest.fixture(scope="module")
+def flown(tmp_path_factory: pytest.TempPathFactory) -> Callable[[Path], Flown]:
+    """``flown(path)``: each mission flown once per module (lock-step flights are
+    deterministic), so the tests that look at the same flight share it."""
+    cache: dict[Path, Flown] = {}
+
+    def fly(path: Path) -> Flown:
+        if path not in cache:
+            out = tmp_path_factory.mktemp(path.stem)
+            log, metrics = out / "flight.mcap", out / "m.json"
+            result = CliRunner().invoke(
+                app,
+                ["fly", str(path), "--uri", LOCKSTEP, "--log", str(log), "--metrics", str(metrics)],
+            )
+            cache[path] = Flown(result, log, metrics, get_simulated_crazyflie(0))
+        return cache[path]
+
+    return fly
+
+
 @pytest.mark.parametrize("path", MISSIONS, ids=lambda p: p.stem)
-def test_shipped_mission_flies(path, tmp_path):
-    log = tmp_path / "flight.mcap"
-    metrics = tmp_path / "m.json"
-    result = CliRunner().invoke(
-        app,
-        ["fly", str(path), "--uri", LOCKSTEP, "--log", str(log), "--metrics", str(metrics)],
-    )
+def test_shipped_mission_flies(path, flown):
+    f = flown(path)
+    result, log, metrics = f.result, f.log, f.metrics
     assert result.exit_code == 0, result.output
     assert "completed" in result.stdout and "N_s =" in result.stdout
 
@@ -87,7 +117,7 @@ def test_shipped_mission_flies(path, tmp_path):
         assert len(check) == 1 and "the firmware reads the commands as the map does" in check[0]
 
     # The vehicle ended on the floor with its motors off, near the trajectory's end.
-    sim = get_simulated_crazyflie(0)
+    sim = f.sim
     quad = sim.quad
     assert quad._p[2] < 0.1
     sp = quad.controller.setpoint
@@ -97,14 +127,12 @@ def test_shipped_mission_flies(path, tmp_path):
     assert np.linalg.norm(np.asarray(quad._p[:2]) - end[:2]) < 0.15
 
 
-def test_tracking_error_is_small_on_the_lab_lemniscate(tmp_path):
+def test_tracking_error_is_small_on_the_lab_lemniscate(flown):
     """eIC in thrust mode: once the initial 0.75 m convergence is over (t >= 3 s into the
     track), the RMS position error stays below 5 cm."""
-    path = ROOT / "missions" / "lab_lemniscate_eic.toml"
-    log = tmp_path / "l.mcap"
-    result = CliRunner().invoke(app, ["fly", str(path), "--uri", LOCKSTEP, "--log", str(log)])
-    assert result.exit_code == 0, result.output
-    track = [s for s in read_flight_log(log).steps if s.phase == "track"]
+    f = flown(ROOT / "missions" / "lab_lemniscate_eic.toml")
+    assert f.result.exit_code == 0, f.result.output
+    track = [s for s in read_flight_log(f.log).steps if s.phase == "track"]
     t0 = track[0].t
     err = np.array([s.position - s.reference_position for s in track if s.t - t0 >= 3.0])
     assert len(err) > 2500
@@ -114,29 +142,29 @@ def test_tracking_error_is_small_on_the_lab_lemniscate(tmp_path):
     assert np.linalg.norm(track[0].position - track[0].reference_position) > 0.5
 
 
-def test_parallel_axis_pool_flies_the_same_mission(tmp_path):
+def test_parallel_axis_pool_flies_the_same_mission(tmp_path, flown):
     """--parallel: the three axis controllers in worker processes give the same flight."""
     path = ROOT / "missions" / "hover.toml"
-    docs = []
-    for extra in ([], ["--parallel"]):
-        metrics = tmp_path / f"m{len(docs)}.json"
-        result = CliRunner().invoke(
-            app,
-            [
-                "fly",
-                str(path),
-                "--uri",
-                LOCKSTEP,
-                "--log",
-                str(tmp_path / f"{len(docs)}.mcap"),
-                "--metrics",
-                str(metrics),
-                *extra,
-            ],
-        )
-        assert result.exit_code == 0, result.output
-        docs.append(json.loads(metrics.read_text()))
-    serial, parallel = docs
+    f = flown(path)  # the serial flight
+    assert f.result.exit_code == 0, f.result.output
+    serial = json.loads(f.metrics.read_text())
+    metrics = tmp_path / "m.json"
+    result = CliRunner().invoke(
+        app,
+        [
+            "fly",
+            str(path),
+            "--uri",
+            LOCKSTEP,
+            "--log",
+            str(tmp_path / "parallel.mcap"),
+            "--metrics",
+            str(metrics),
+            "--parallel",
+        ],
+    )
+    assert result.exit_code == 0, result.output
+    parallel = json.loads(metrics.read_text())
     assert parallel["control_actions"] == serial["control_actions"] == 1000
     assert parallel["overruns"] == 0
     # Lock-step and seeded: the same controllers on the same states give the same inputs.
