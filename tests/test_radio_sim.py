@@ -161,6 +161,7 @@ def test_uri_without_vehicle_does_not_connect(tmp_path):
     assert "vehicle a (radio://0/80/2M/E7E7E7E701) did not connect" in result.output
     assert "none of the 2 vehicles flew" in result.output
     assert not log.exists()  # nothing connected: no log, as with a real radio
+    assert "simulated radio 0: " in result.output and " not acked" in result.output
     air = last_simulation()
     assert air is not None and air.dongles[0].counters.not_acked >= 100
     assert all(v.sim.true_state().position[2] == 0.0 for v in air.vehicles)

@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import array
 import logging
+import math
 import threading
 import time
 from collections.abc import Iterator, Sequence
@@ -331,6 +332,14 @@ class SimulatedRadios:
         self.vehicles: list[RadioVehicle] = []
         self._by_key: dict[tuple[int, str, str], RadioVehicle] = {}
         self.active = False
+        self.started_s = math.nan  # [s, monotonic] when the simulation was entered
+        self.ended_s = math.nan  # [s, monotonic] when it ended
+
+    @property
+    def duration_s(self) -> float:
+        """[s] how long the simulation ran (so far)."""
+        end = time.monotonic() if self.active else self.ended_s
+        return end - self.started_s
 
     def vehicle_at(self, channel: int, data_rate: str, address: str) -> RadioVehicle | None:
         return self._by_key.get((channel, data_rate, address))
@@ -353,6 +362,7 @@ class SimulatedRadios:
                 self._by_key[vehicle.key] = vehicle
                 vehicle.start()
             self.active = True
+            self.started_s = time.monotonic()
             _ACTIVE = _LAST = self
             usb.core.find = _find
         return self
@@ -361,6 +371,7 @@ class SimulatedRadios:
         global _ACTIVE
         with _ACTIVE_LOCK:
             self.active = False
+            self.ended_s = time.monotonic()
             _ACTIVE = None
             usb.core.find = _REAL_FIND
         for vehicle in self.vehicles:

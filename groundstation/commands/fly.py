@@ -193,18 +193,22 @@ def _fly(
     setup = prepare_flight(mission_path, uris, log_path=log_path, log_dir=log_dir)
     radios = _radio_simulation(setup, sim_radio, sim_crazyflie or [], onboard=onboard)
     with radios if radios is not None else contextlib.nullcontext():
-        _fly_setup(
-            setup,
-            metrics_path,
-            parallel,
-            recover_crash,
-            realtime,
-            view=view,
-            bind=bind,
-            ports=ports,
-            onboard=onboard,
-            pool=pool,
-        )
+        try:
+            _fly_setup(
+                setup,
+                metrics_path,
+                parallel,
+                recover_crash,
+                realtime,
+                view=view,
+                bind=bind,
+                ports=ports,
+                onboard=onboard,
+                pool=pool,
+            )
+        finally:
+            if radios is not None:
+                _report_radios(radios)
 
 
 def _radio_simulation(
@@ -230,6 +234,32 @@ def _radio_simulation(
 
     grounds = [(float(v.ground[0]), float(v.ground[1])) for v in m.vehicles] or [(0.0, 0.0)]
     return simulation_for(uris, grounds, sim_crazyflie)
+
+
+def _report_radios(radios: Any) -> None:
+    """What the simulated radios carried: per dongle and per Crazyflie (--sim-radio)."""
+    from rich.console import Console
+
+    out = Console()
+    span = max(radios.duration_s, 1e-9)
+    for d in radios.dongles:
+        c = d.counters
+        out.print(
+            f"simulated radio {d.index}: {c.exchanges} packets ({c.exchanges / span:.0f}/s, "
+            f"busy {100 * c.busy_s / span:.0f} %), {c.control} control requests, "
+            f"{c.not_acked} not acked",
+            highlight=False,
+            soft_wrap=True,
+        )
+    for v in radios.vehicles:
+        c = v.counters
+        out.print(
+            f"simulated Crazyflie radio://…/{v.channel}/{v.data_rate}/{v.address}: "
+            f"{c.received} packets in, {c.downlink} out, {c.log_dropped} log packets dropped "
+            "on a full queue" + (" (the radio is saturated)" if c.log_dropped else ""),
+            highlight=False,
+            soft_wrap=True,
+        )
 
 
 def _fly_setup(
