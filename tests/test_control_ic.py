@@ -66,6 +66,29 @@ def test_inside_shifted_high_set_equals_the_lqr_tracker(axis: Axis, cls: type) -
 
 
 @pytest.mark.parametrize("axis", AXES)
+def test_eic_inner_box_shortcut_changes_no_step(axis: Axis) -> None:
+    """The high set's inner box only skips the F_h e ≤ g_h product: every output (branch, u,
+    c) equals the one without it, for errors inside, around and far beyond the box."""
+    d = design(axis)
+    fast, full = EicController(d), EicController(d)
+    full._box_h = (-1.0, -1.0)  # never inside: always the full test
+    a, b = fast._box_h
+    assert a > 0.0 and b > 0.0
+    rng = np.random.default_rng(3)
+    for scale in (0.5, 1.0, 1.1, 4.0):
+        for _ in range(100):
+            window = random_window(rng, axis)
+            x = window[0] + rng.uniform(-1.0, 1.0, 2) * [a, b] * scale
+            got, want = fast.step(x, window), full.step(x, window)
+            assert (got.branch, got.u, got.c, got.status) == (
+                want.branch,
+                want.u,
+                want.c,
+                want.status,
+            )
+
+
+@pytest.mark.parametrize("axis", AXES)
 @pytest.mark.parametrize("cls", [IcController, EicController])
 def test_c_is_always_in_the_unit_interval(axis: Axis, cls: type) -> None:
     d = design(axis)

@@ -125,3 +125,19 @@ def test_polytope_is_immutable() -> None:
     box = Polytope.from_bounds([-1.0, -1.0], [1.0, 1.0])
     with pytest.raises(ValueError):
         box.F[0, 0] = 5.0
+
+
+def test_inner_box_corners_are_inside_and_a_polytope_without_the_origin_has_none() -> None:
+    rng = np.random.default_rng(5)
+    for _ in range(20):
+        P, _ = random_polygon(rng)
+        P = P.shift(-P.chebyshev()[0])  # the origin strictly inside
+        a, b = P.inner_box()
+        assert a > 0.0 and b > 0.0
+        for sx in (-1.0, 1.0):
+            for sy in (-1.0, 1.0):
+                assert P.contains([sx * a, sy * b], tol=0.0)
+        # the box touches the boundary: twice its size leaves the polytope
+        assert not all(P.contains([sx * 2 * a, sy * 2 * b]) for sx in (-1, 1) for sy in (-1, 1))
+    off = Polytope.from_bounds([1.0, 1.0], [2.0, 2.0])
+    assert off.inner_box() == (-1.0, -1.0)

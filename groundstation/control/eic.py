@@ -60,13 +60,17 @@ class EicController(HighLowLaws):
         x = np.asarray(x, dtype=float)
         x0, x1 = float(x[0]), float(x[1])
         xbar = window[0]
+        xb0, xb1 = float(xbar[0]), float(xbar[1])
         u_max = self._u_max
-        e = x - xbar
-        if (np.dot(self._Fh, e, out=self._buf_h) <= self._gh).all():
+        a, b = self._box_h
+        inside = abs(x0 - xb0) <= a and abs(x1 - xb1) <= b  # e = x - x̄ in the inner box
+        if not inside:
+            e = x - xbar
+            inside = bool((np.dot(self._Fh, e, out=self._buf_h) <= self._gh).all())
+        if inside:
             u = float(self._gain_h @ window.ravel()) - self._kh0 * x0 - self._kh1 * x1
             u = min(max(u, -u_max), u_max)
             return ControlOutput(u, ControlStatus.OK, 0.0, EicBranch.HIGH, time.perf_counter() - t0)
-        xb0, xb1 = float(xbar[0]), float(xbar[1])
         sp_m = float(self._sp_m[0]) * xb0 + float(self._sp_m[1]) * xb1
         if (np.dot(self._Fm, e, out=self._buf_m) <= self._gm).all():
             res = self._lp_mh.solve(x, xbar, xbar)

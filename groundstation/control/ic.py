@@ -81,6 +81,8 @@ class HighLowLaws:
         self._Fh = np.asfortranarray(high.omega.F)  # column-major: faster matrix-vector
         self._buf_h = np.empty(self._Fh.shape[0])
         self._gh = np.ascontiguousarray(high.omega.g) + SET_TOL
+        # |e| inside this box ⇒ e ∈ Ω_h: eIC's steps there skip the F_h e ≤ g_h product
+        self._box_h = high.omega.inner_box()
         self._zero = np.zeros(2)
         self._u_max = float(design.model.u_max)
 

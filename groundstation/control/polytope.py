@@ -173,6 +173,26 @@ class Polytope:
             raise DesignError("Chebyshev ball of an empty or unbounded polytope")
         return z[:-1], float(value)
 
+    def inner_box(self) -> tuple[float, float]:
+        """Half-widths ``(a, b)`` of a box ``|x_0| ≤ a, |x_1| ≤ b`` inside a 2-D polytope that
+        holds the origin strictly (``g > 0``); ``(-1, -1)`` when it does not.
+
+        The box has the aspect of the axis intercepts ``w_j = min_i g_i / |F_ij|``, scaled by
+        ``s = 1 / max_i (|F_i0| w_0 + |F_i1| w_1) / g_i`` so that every row holds on all its
+        corners: ``|F_i0| a + |F_i1| b ≤ g_i``. A point in the box is in the polytope, a
+        cheap sufficient test before the ``F x ≤ g`` one.
+        """
+        F, g = np.abs(self.F), self.g
+        if self.dim != 2 or g.size == 0 or not np.all(g > 0.0):
+            return -1.0, -1.0
+        with np.errstate(divide="ignore"):
+            w = np.min(g[:, None] / F, axis=0)
+        if not np.all(np.isfinite(w)):
+            return -1.0, -1.0
+        s = 1.0 / float(np.max((F @ w) / g))
+        # shrunk by a relative 1e-12: the corners hold in floating point too
+        return float(s * w[0]) * (1.0 - 1e-12), float(s * w[1]) * (1.0 - 1e-12)
+
     @property
     def chebyshev_radius(self) -> float:
         return self.chebyshev()[1]

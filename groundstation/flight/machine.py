@@ -244,6 +244,19 @@ def initial_state(mission: Mission, Ts: float = TS) -> FlightState:
     return FlightState(mode=Mode.CONNECT, mission=mission, Ts=Ts)
 
 
+def _evolve(state: FlightState, changes: dict[str, object]) -> FlightState:
+    """``dataclasses.replace(state, **changes)`` for the changes of every tick, by copying the
+    field dict (FlightState has no ``__post_init__``: the same value). ``changes`` must name
+    fields of FlightState."""
+    # replace runs __init__ over all 17 fields, each set through object.__setattr__ (frozen):
+    # 10 µs against 2 µs for the copy, measured; the loop makes up to five a tick per vehicle.
+    new = object.__new__(FlightState)
+    fields = new.__dict__
+    fields.update(state.__dict__)
+    fields.update(changes)
+    return new
+
+
 def _go(state: FlightState, target: Mode, **changes) -> FlightState:
     if (state.mode, target) not in _ALLOWED and state.mode is not target:
         raise AssertionError(f"transition {state.mode.name} → {target.name} is not in the table")
@@ -537,26 +550,31 @@ def _tick(state: FlightState, i: Tick) -> tuple[FlightState, Action]:
     if state.mode not in FLYING or state.plan is None:
         raise ValueError(f"a tick in state {state.mode.name} (no plan to fly)")
     m = state.mission
-    s = state
-    s = replace(s, k=s.k + i.ticks)
-    if not math.isfinite(s.takeoff_t):
-        s = replace(s, takeoff_t=i.t)
     events: list[tuple[str, str]] = []
     fired: list[FailsafeEvent] = []
 
-    # ---- bookkeeping the detectors read ----------------------------------------------------
+    # ---- bookkeeping the detectors read (one new state for all of it) ----------------------
+    k = state.k + i.ticks
+    changes: dict[str, object] = {"k": k}
+    if not math.isfinite(state.takeoff_t):
+        changes["takeoff_t"] = i.t
     pose = i.pose
-    if pose is not None and not s.climbed:
-        if pose.position[2] >= CLIMB_FRACTION * m.takeoff.height_m:
-            s = replace(s, climbed=True)
-    if i.vehicle is not None and i.vehicle.can_fly:
-        s = replace(s, can_fly_seen=True)
-    if pose is not None and s.climbed and s.blind is None and s.k < s.plan.length:
-        low = pose.position[2] < FLOOR_Z_M and _ref_z(s) > FLOOR_REF_Z_M
+    climbed = state.climbed
+    if pose is not None and not climbed and pose.position[2] >= CLIMB_FRACTION * m.takeoff.height_m:
+        changes["climbed"] = climbed = True
+    if i.vehicle is not None and i.vehicle.can_fly and not state.can_fly_seen:
+        changes["can_fly_seen"] = True
+    if pose is not None and climbed and state.blind is None and k < state.plan.length:
+        low = (
+            pose.position[2] < FLOOR_Z_M
+            and float(state.plan.positions[k, 2]) > FLOOR_REF_Z_M  # the reference height
+        )
         if not low:
-            s = replace(s, floor_since=math.nan)
-        elif not math.isfinite(s.floor_since):
-            s = replace(s, floor_since=i.t)
+            if not math.isnan(state.floor_since):
+                changes["floor_since"] = math.nan
+        elif not math.isfinite(state.floor_since):
+            changes["floor_since"] = i.t
+    s = _evolve(state, changes)
 
     # ---- failsafes, in priority order ----------------------------------------------------------
     decided: Response | None = None
@@ -595,8 +613,8 @@ def _tick(state: FlightState, i: Tick) -> tuple[FlightState, Action]:
     if decided is Response.BLIND_LAND:
         z0 = s.last_pose.position[2] if s.last_pose is not None else m.takeoff.height_m
         s = _go(s, Mode.BLIND_LAND, response=decided, blind=Blind(i.t, float(z0), -1))
-    if pose is not None and s.blind is None:
-        s = replace(s, last_pose=pose)
+    if pose is not None and s.blind is None and s.last_pose is not pose:
+        s = _evolve(s, {"last_pose": pose})
 
     # ---- blind landing: open loop until the pose returns ------------------------------------
     if s.blind is not None:
@@ -679,7 +697,8 @@ def _tick(state: FlightState, i: Tick) -> tuple[FlightState, Action]:
 def _fly(
     s: FlightState, events: list, fired: list, new_plan: bool = False
 ) -> tuple[FlightState, Action]:
-    s = replace(s, airborne=True)
+    if not s.airborne:
+        s = _evolve(s, {"airborne": True})
     action = Action(
         ActionKind.FLY,
         s.mode,
