@@ -131,3 +131,34 @@ def test_refused_without_privileges_says_what_and_how():
     assert text.startswith("real time: normal priority, memory not locked; ")
     assert "CAP_SYS_NICE" in text and "rtprio" in text
     assert "CAP_IPC_LOCK" in text and "memlock" in text
+
+
+def test_a_loaded_machine_is_named_with_the_fix_only_above_the_core_count():
+    from groundstation.flight.realtime import load_warning
+
+    assert load_warning(2.0, 2) is None
+    text = load_warning(7.3, 2)
+    assert text is not None and "7.3 on 2 cores" in text and "--realtime" in text
+
+
+def test_a_flight_at_normal_priority_on_a_loaded_machine_warns_and_logs_it(monkeypatch):
+    from groundstation.flight import mission_run
+
+    class Writer:
+        metadata: dict[str, dict[str, str]] = {}
+
+        def add_metadata(self, name, data):
+            self.metadata[name] = data
+
+    said: list[str] = []
+    writer = Writer()
+    monkeypatch.setattr(os, "getloadavg", lambda: (9.0, 9.0, 9.0))
+    mission_run._warn_if_loaded(writer, said.append, ["mock://0?lockstep=1"])
+    assert said == []  # simulated time waits for the loop
+    mission_run._warn_if_loaded(writer, said.append, ["mock://0", "mock://1?lockstep=1"])
+    assert said and said[0].startswith("warning: the machine is loaded (load average 9.0")
+    assert writer.metadata["load_warning"]["text"] in said[0]
+    monkeypatch.setattr(os, "getloadavg", lambda: (0.1, 0.1, 0.1))
+    said.clear()
+    mission_run._warn_if_loaded(Writer(), said.append, ["mock://0"])
+    assert said == []

@@ -379,6 +379,25 @@ def _no_panel() -> Iterator[None]:
     yield None
 
 
+def _warn_if_loaded(writer: Any, notify: Callable[[str], None] | None, uris: list[str]) -> None:
+    """At normal priority: warn (and log) when the machine's load will starve the loop.
+
+    Lock-step vehicles are left out: their time is simulated and waits for the loop.
+    """
+    import os
+
+    from groundstation.flight.realtime import load_warning
+
+    if not hasattr(os, "getloadavg") or all(is_lockstep(u) for u in uris):
+        return
+    text = load_warning(os.getloadavg()[0], os.cpu_count() or 1)
+    if text is None:
+        return
+    if notify is not None:
+        notify(f"warning: {text}")
+    writer.add_metadata("load_warning", {"text": text})
+
+
 def _enter_realtime(writer: Any, notify: Callable[[str], None] | None) -> None:
     """Enter the real-time policy; the report goes to ``notify`` and into the log."""
     from groundstation.flight.realtime import enter_realtime
@@ -523,6 +542,8 @@ def fly_mission(
         if realtime:
             # Before the link opens: the threads started from here on inherit the policy.
             _enter_realtime(writer, notify)
+        else:
+            _warn_if_loaded(writer, notify, [uri])
         driver = CflibDriver(uri, thrust_map=ThrustCommandMap(m.vehicle.thrust_map))
         with (status_panel or _no_panel)() as panel:
             # Log writes and the status panel leave the control thread (real time only).
@@ -777,6 +798,8 @@ def fly_swarm_mission(
             )
         if realtime:
             _enter_realtime(writer, notify)
+        else:
+            _warn_if_loaded(writer, notify, list(setup.uris))
         vehicles = [
             SwarmVehicle(
                 name=v.name,

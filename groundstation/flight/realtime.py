@@ -118,6 +118,23 @@ def _lock_memory() -> str | None:
     )
 
 
+def load_warning(load_average: float, cores: int) -> str | None:
+    """The warning for a flight at normal priority on a loaded machine, or None.
+
+    A 1-minute load average above the core count means runnable work waits for a CPU;
+    an ordinary-priority control thread then wakes late by whole scheduler slices
+    (tens of ms), the tick misses its deadline and the pose goes stale. ``--realtime``
+    (:func:`enter_realtime`) puts the flight ahead of that load.
+    """
+    if load_average <= cores:
+        return None
+    return (
+        f"the machine is loaded (load average {load_average:.1f} on {cores} cores): at "
+        "normal priority the 100 Hz loop will wake late and may end in a stale-pose "
+        "failsafe; close other programs or fly with --realtime"
+    )
+
+
 def enter_realtime(priority: int = PRIORITY) -> RealtimeReport:
     """Take SCHED_FIFO (else SCHED_RR) at ``priority`` for every thread of the process (the
     caller's first; those started later inherit it) and lock memory, where permitted."""
