@@ -204,6 +204,13 @@ def main() -> int:
         f"  {'sum':8s} {np.median(tot_w):6.3f} / {np.percentile(tot_w, 99):6.3f} | "
         f"{np.median(tot_c):6.3f} / {np.percentile(tot_c, 99):6.3f}"
     )
+    worst = np.argsort(tot_w)[::-1][:8]
+    print(
+        "  slowest ticks (index: decide, control, send, record wall ms): "
+        + "; ".join(
+            f"{k}: " + ", ".join(f"{timer.wall[p][k] * 1e3:.2f}" for p in PARTS) for k in worst
+        )
+    )
     if "after" in snap:
         wall = snap["wall"]
         groups: dict[str, list[float]] = defaultdict(lambda: [0.0, 0.0, 0.0])

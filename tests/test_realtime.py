@@ -162,3 +162,29 @@ def test_a_flight_at_normal_priority_on_a_loaded_machine_warns_and_logs_it(monke
     said.clear()
     mission_run._warn_if_loaded(Writer(), said.append, ["mock://0"])
     assert said == []
+
+
+@pytest.mark.skipif(
+    os.geteuid() != 0 or not os.path.exists("/dev/cpu_dma_latency"), reason="PM QoS, root"
+)
+def test_the_cpu_idle_latency_is_held_at_zero_until_leaving():
+    out = _run(
+        """
+        import json
+        from groundstation.flight.realtime import enter_realtime, leave_realtime
+
+        def latency():
+            fd = os.open("/dev/cpu_dma_latency", os.O_RDONLY)
+            try:
+                return int.from_bytes(os.read(fd, 4), "little", signed=True)
+            finally:
+                os.close(fd)
+
+        r = enter_realtime()
+        held, text = latency(), r.describe()
+        leave_realtime()
+        print(json.dumps({"flag": r.idle_latency_held, "held": held, "text": text}))
+        """
+    )
+    assert out["flag"] is True and out["held"] == 0
+    assert "CPU idle exit latency held at 0 µs" in out["text"]

@@ -286,6 +286,7 @@ class FlightLoop:
         self.Ts = Ts
         self.stats = LoopStats()
         self.records: list[StepRecord] = []
+        self._hold: list[StepRecord] = []  # see _keep_hold
         self.failsafe: FailsafeEvent | None = None
         self.battery = BatteryFilter(Ts=Ts)
         self.phases_reached: list[str] = []
@@ -400,15 +401,17 @@ class FlightLoop:
 
     def _hold_records(self) -> list[StepRecord]:
         """The hold before the track: the trailing transit ticks with a zero reference
-        velocity that sent a command and saw a velocity."""
-        hold = []
-        for r in reversed(self.records):
-            if r.phase != Mode.TRANSIT.value or np.any(r.reference_velocity != 0.0):
-                break
-            if r.command is not None and np.all(np.isfinite(r.velocity)):
-                hold.append(r)
-        hold.reverse()
-        return hold
+        velocity that sent a command and saw a velocity (kept as they are recorded)."""
+        return list(self._hold)
+
+    def _keep_hold(self, r: StepRecord) -> None:
+        """Follow the trailing run of transit ticks with a zero reference velocity (the
+        thrust map check and the calibration read it at the first track tick: walking the
+        records back then cost 0.4 ms a vehicle, all vehicles on the same tick)."""
+        if r.phase != Mode.TRANSIT.value or np.any(r.reference_velocity != 0.0):
+            self._hold.clear()
+        elif r.command is not None and np.all(np.isfinite(r.velocity)):
+            self._hold.append(r)
 
     def _note_motor_report(self) -> None:
         """Before the track (thrust mode): keep each new motor report as its thrust."""
@@ -662,6 +665,8 @@ class FlightLoop:
             overrun=overrun,
         )
         self.records.append(record)
+        if self._map_check_pending or self._calibrate:
+            self._keep_hold(record)
         self.log.write_step(record)
         if self.status is not None:
             err = float(np.linalg.norm(shown.position - ref_p)) if shown is not None else math.nan

@@ -18,6 +18,12 @@ simulated Crazyflie's physics thread); the threads that already exist (the
 flight log's flusher, OpenBLAS's worker threads of numpy and scipy) are set one
 by one through their thread ids (``/proc/self/task``).
 
+Idle states: the kernel's PM QoS request ``/dev/cpu_dma_latency`` = 0 (held as long as
+the file stays open, as ``cyclictest`` does) keeps an idle CPU out of the idle states
+that take time to leave: it polls instead of halting, so a tick's wake-up does not
+wait for the CPU to come back (and, on a virtual machine, the virtual CPU keeps its
+physical core and its caches between ticks instead of handing them to the host).
+
 Both need privileges (``CAP_SYS_NICE`` / an ``RLIMIT_RTPRIO`` above 0 for the
 policy, ``CAP_IPC_LOCK`` / a large enough ``RLIMIT_MEMLOCK`` for the lock);
 where they are refused the flight goes on at normal priority and the report
@@ -46,6 +52,7 @@ class RealtimeReport:
     memory_locked: bool
     problems: tuple[str, ...]  # what was refused, with the fix
     threads: int = 0  # threads of the process now under ``policy`` (the caller's included)
+    idle_latency_held: bool = False  # /dev/cpu_dma_latency = 0 held (no deep idle states)
 
     def describe(self) -> str:
         got = (
@@ -55,6 +62,8 @@ class RealtimeReport:
         )
         mem = "memory locked" if self.memory_locked else "memory not locked"
         text = f"real time: {got}, {mem}"
+        if self.idle_latency_held:
+            text += ", CPU idle exit latency held at 0 µs"
         return text + ("; " + "; ".join(self.problems) if self.problems else "")
 
 
@@ -135,9 +144,37 @@ def load_warning(load_average: float, cores: int) -> str | None:
     )
 
 
+CPU_LATENCY_FILE = "/dev/cpu_dma_latency"
+_latency_fd: int | None = None  # open while the PM QoS request holds
+
+
+def _hold_idle_latency() -> str | None:
+    """Request a CPU idle exit latency of 0 µs (PM QoS) until :func:`leave_realtime`."""
+    global _latency_fd
+    if _latency_fd is not None:
+        return None
+    try:
+        fd = os.open(CPU_LATENCY_FILE, os.O_WRONLY)
+    except FileNotFoundError:
+        return None  # no PM QoS here: nothing to hold
+    except OSError as exc:
+        return (
+            f"{CPU_LATENCY_FILE} not writable ({exc.strerror or exc}): run as root to keep "
+            "the CPUs out of deep idle states"
+        )
+    try:
+        os.write(fd, (0).to_bytes(4, "little", signed=True))
+    except OSError as exc:
+        os.close(fd)
+        return f"{CPU_LATENCY_FILE} refused the request ({exc.strerror or exc})"
+    _latency_fd = fd
+    return None
+
+
 def enter_realtime(priority: int = PRIORITY) -> RealtimeReport:
     """Take SCHED_FIFO (else SCHED_RR) at ``priority`` for every thread of the process (the
-    caller's first; those started later inherit it) and lock memory, where permitted."""
+    caller's first; those started later inherit it), lock memory and hold the CPUs out of
+    deep idle states, where permitted."""
     policy, prio, policy_problem = _set_policy(priority)
     threads = 0
     if prio:
@@ -151,8 +188,11 @@ def enter_realtime(priority: int = PRIORITY) -> RealtimeReport:
                 f"({refused}); they can hold the interpreter lock while the control thread waits"
             )
     mem_problem = _lock_memory()
-    problems = tuple(p for p in (policy_problem, mem_problem) if p is not None)
-    return RealtimeReport(policy, prio, mem_problem is None, problems, threads)
+    idle_problem = _hold_idle_latency()
+    problems = tuple(p for p in (policy_problem, mem_problem, idle_problem) if p is not None)
+    return RealtimeReport(
+        policy, prio, mem_problem is None, problems, threads, _latency_fd is not None
+    )
 
 
 def promote_current_thread() -> str | None:
@@ -192,8 +232,12 @@ def promote_current_thread() -> str | None:
 
 
 def leave_realtime() -> None:
-    """Every thread back to SCHED_OTHER, memory unlocked (tests and benchmarks that fly
-    twice in one process)."""
+    """Every thread back to SCHED_OTHER, memory unlocked, the idle-latency request dropped
+    (tests and benchmarks that fly twice in one process)."""
+    global _latency_fd
+    if _latency_fd is not None:
+        os.close(_latency_fd)
+        _latency_fd = None
     if hasattr(os, "sched_setscheduler"):
         _set_threads(thread_ids(), os.SCHED_OTHER, 0)
     name = ctypes.util.find_library("c")
