@@ -32,6 +32,7 @@ from __future__ import annotations
 import gc
 import logging
 import math
+import sys
 import threading
 import time
 from collections.abc import Callable, Sequence
@@ -104,6 +105,7 @@ YAW_RATE_MAX = math.radians(90.0)  # [rad/s]
 GC_EVERY = 50  # ticks between collections of the young generations during a flight
 FRESH_POSE_S = 0.03  # [s] the first tick waits for a pose this young (3 log periods)
 FRESH_WAIT_S = 0.5  # [s] beyond stale_pose_s, longest wait for it
+TICK_SWITCH_S = 0.02  # [s] the interpreter's switch interval inside a tick (run_ticks)
 
 
 class FlightLog(Protocol):
@@ -775,12 +777,14 @@ def fly_loops(
     if refused is not None:
         (event or loops[0]._event)("warning", refused)
     enabled = gc.isenabled()
+    switch_interval = sys.getswitchinterval()
     gc.freeze()
     gc.disable()
     try:
         _await_fresh_poses(loops, clock, loops[0].mission.failsafe.stale_pose_s)
         run_ticks(loops, clock, t0, stats, pool=pool, rules=rules, Ts=Ts)
     finally:
+        sys.setswitchinterval(switch_interval)
         gc.unfreeze()
         if enabled:
             gc.enable()
@@ -827,11 +831,19 @@ def run_ticks(
     deadline = clock.now()
     t_prev = math.nan
     ticks = 0
+    between = sys.getswitchinterval()
     while True:
         active = [loop for loop in loops if loop.active]
         if not active:
+            sys.setswitchinterval(between)
             return
+        sys.setswitchinterval(between)
         clock.sleep_until(deadline)
+        # The tick's work keeps the interpreter lock: a thread that wants it meanwhile
+        # (cflib's receive threads, the log's sidecar) waits until the control thread lets
+        # it go (a socket send, the sleep to the next deadline) instead of forcing a hand-over
+        # every ``between`` seconds in the middle of the tick.
+        sys.setswitchinterval(TICK_SWITCH_S)
         tick_deadline = deadline
         t_now = clock.now()
         tick_start = time.perf_counter()
