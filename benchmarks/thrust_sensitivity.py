@@ -5,12 +5,17 @@ Crazyflie in lock-step (``groundstation fly M --uri 'mock://0?lockstep=1&…' --
 the true path) on the default plant, on each constant set
 (``groundstation.sim.quadrotor.CONSTANT_SETS``) with the matching ``[vehicle] thrust_map``,
 and with ``thrust_scale`` 0.9 and 1.1, the thrust-mode ones with the take-off-hold
-calibration on and off and with the motor-lag compensation on and off. Prints one
-Markdown table (J, ISE, E, how the flight ended, the calibration scale from the summary)
-and, with ``--json FILE``, the rows.
+calibration on and off, with the motor-lag compensation on and off and with the z designs'
+input box (``[vehicle] z_authority``) the vehicle's symmetric one (default), its asymmetric
+one and the paper's ±5 m/s². "map known" flies the 10 % weak vehicle with the map exactly
+right from take-off (no calibration; ``limits.mass_kg`` = 32 g / 0.9, which is the same
+thing: every command then asks the weak vehicle for 1/0.9 of the thrust, and the ceiling
+gives the vehicle's true upward authority). Prints one Markdown table (J, ISE, E, how the
+flight ended, the calibration scale and the z design's input box from the summary) and,
+with ``--json FILE``, the rows.
 
 Run: ``python -m benchmarks thrust_sensitivity [--jobs 2] [--json rows.json]`` (about
-40 flights of 15 s each).
+50 flights of 15 s each).
 """
 
 from __future__ import annotations
@@ -51,6 +56,8 @@ class Variant:
     calibrate: bool
     compensate_lag: bool = True
     motor_lag_s: float | None = None
+    z_authority: str | None = None  # None: the mission's default
+    mass_kg: float | None = None  # None: the mission's [limits] mass_kg
 
 
 def variants(thrust_mode: bool) -> list[Variant]:
@@ -58,6 +65,8 @@ def variants(thrust_mode: bool) -> list[Variant]:
     out = [Variant("default plant", "", stock, True)]
     if thrust_mode:
         out.append(Variant("default plant, no lag compensation", "", stock, True, False))
+        for box in ("asymmetric", "paper"):
+            out.append(Variant(f"default plant, z box {box}", "", stock, True, z_authority=box))
     for name, cmap in MATCHING_MAP.items():
         if name != "stock":
             out.append(
@@ -79,6 +88,22 @@ def variants(thrust_mode: bool) -> list[Variant]:
                 out.append(
                     Variant(f"thrust_scale={k}, neither", q, stock, False, compensate_lag=False)
                 )
+                for box in ("asymmetric", "paper"):
+                    out.append(
+                        Variant(f"thrust_scale={k}, z box {box}", q, stock, True, z_authority=box)
+                    )
+                    out.append(
+                        Variant(
+                            f"thrust_scale={k}, no calibration, z box {box}",
+                            q,
+                            stock,
+                            False,
+                            z_authority=box,
+                        )
+                    )
+                out.append(
+                    Variant(f"thrust_scale={k}, map known", q, stock, False, mass_kg=0.032 / k)
+                )
     return out
 
 
@@ -93,7 +118,13 @@ def with_vehicle(text: str, v: Variant) -> str:
     )
     if v.motor_lag_s is not None:
         table += f"motor_lag_s = {v.motor_lag_s}\n"
-    return "".join(lines[:first]) + table + "\n" + "".join(lines[first:])
+    if v.z_authority is not None:
+        table += f'z_authority = "{v.z_authority}"\n'
+    out = "".join(lines[:first]) + table + "\n" + "".join(lines[first:])
+    if v.mass_kg is not None:
+        out, n = re.subn(r"(?m)^mass_kg = [0-9.]+", f"mass_kg = {v.mass_kg!r}", out)
+        assert n == 1, "the mission has one [limits] mass_kg"
+    return out
 
 
 def fly(mission: str, v: Variant, tmp: Path) -> dict:
@@ -123,7 +154,13 @@ def fly(mission: str, v: Variant, tmp: Path) -> dict:
     if metrics.exists():
         m = json.loads(metrics.read_text())
         cal = re.search(r"thrust calibration: \w+, .* map scaled by ([0-9.]+)", proc.stdout)
+        box = re.search(r"z design: input box \[([-0-9.]+), ([-0-9.]+)\]", proc.stdout)
         row.update(
+            z_box=f"[{box.group(1)}, {box.group(2)}]"
+            if box
+            else "±5 (paper)"
+            if "z design: the paper" in proc.stdout
+            else "–",
             J=m["J"],
             ISE=m["ISE"],
             E=m["E"],
@@ -142,18 +179,20 @@ def main() -> int:
     with tempfile.TemporaryDirectory() as d, ThreadPoolExecutor(args.jobs) as pool:
         rows = list(pool.map(lambda mv: fly(mv[0], mv[1], Path(d)), jobs))
     nominal = {r["mission"]: r.get("J") for r in rows if r["variant"] == "default plant"}
-    print("| mission | plant | J | ΔJ vs default | ISE | E | ended | calibration ŝ |")
-    print("|---|---|---:|---:|---:|---:|---|---:|")
+    print(
+        "| mission | plant | J | ΔJ vs default | ISE | E | ended | calibration ŝ | z box (m/s²) |"
+    )
+    print("|---|---|---:|---:|---:|---:|---|---:|---|")
     for r in rows:
         if "J" not in r:
-            print(f"| {r['mission']} | {r['variant']} | – | – | – | – | exit {r['exit']} | – |")
+            print(f"| {r['mission']} | {r['variant']} | – | – | – | – | exit {r['exit']} | – | – |")
             continue
         dj = 100.0 * (r["J"] / nominal[r["mission"]] - 1.0) if nominal[r["mission"]] else 0.0
         ended = "completed" if r["completed"] else f"exit {r['exit']}"
         cal = "–" if r["calibration"] is None else f"{r['calibration']:.3f}"
         print(
             f"| {r['mission']} | {r['variant']} | {r['J']:.2f} | {dj:+.1f} % | "
-            f"{r['ISE']:.3f} | {r['E']:.1f} | {ended} | {cal} |"
+            f"{r['ISE']:.3f} | {r['E']:.1f} | {ended} | {cal} | {r['z_box']} |"
         )
     if args.json:
         args.json.write_text(json.dumps(rows, indent=1))

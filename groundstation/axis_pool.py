@@ -17,6 +17,12 @@ state ``x_a = states[i]`` they return ``κ_a(x_a, R_k^a)`` where
   overhead is two small pipe messages per axis and a process wake-up.
   ``ControlOutput.qp`` (the QP diagnostics) is not carried back.
 
+Alternatives: an axis may be given other designs of the same controller (other
+``ControllerOptions``, e.g. the z input boxes of every thrust calibration the flight may
+find, groundstation.control.authority), designed with the primary one before the flight;
+``select(axis, i)`` makes design ``i`` (0 = the primary) the one stepped, from the next
+step on, without designing anything.
+
 Workers use the ``spawn`` start method: the parent may run threads (the live
 progress display), which ``fork`` does not tolerate. (So a script that
 starts a pool needs the usual ``if __name__ == "__main__":`` guard.) Each
@@ -60,6 +66,7 @@ _STATUSES = tuple(ControlStatus)
 _BRANCHES = tuple(EicBranch)
 _STOP = b"q"
 _RESET = b"r"
+_SELECT = struct.Struct("<cq")  # b"s", index of the design to step
 
 
 def default_factory() -> ControllerFactory:
@@ -105,17 +112,45 @@ class SerialAxes:
         controllers: Sequence[AxisController],
         axes: Sequence[Axis],
         references: Mapping[Axis, NDArray[np.float64]],
+        *,
+        alternatives: Mapping[Axis, Sequence[tuple[ControllerOptions, AxisController]]]
+        | None = None,
+        options: ControllerOptions | None = None,
     ) -> None:
         self.axes = tuple(Axis(a) for a in axes)
-        self._controllers = tuple(controllers)
+        self._controllers = list(controllers)
         self.horizons = tuple(int(c.window_rows) for c in self._controllers)
         _check_buffers(self.axes, references, self.horizons)
+        self._references = references
+        primary = options if options is not None else ControllerOptions()
+        self._choices: dict[Axis, list[tuple[ControllerOptions, AxisController]]] = {
+            a: [(primary, c)] for a, c in zip(self.axes, self._controllers, strict=True)
+        }
+        for a, alts in (alternatives or {}).items():
+            i = self.axes.index(Axis(a))
+            for _, c in alts:
+                if int(c.window_rows) != self.horizons[i]:
+                    raise DesignError(f"an alternative design of axis {a} reads other rows")
+            self._choices[Axis(a)].extend(alts)
+        self._bind()
+
+    def _bind(self) -> None:
         self._plan = tuple(
-            (i, c, references[a], n)
+            (i, c, self._references[a], n)
             for i, (c, a, n) in enumerate(
                 zip(self._controllers, self.axes, self.horizons, strict=True)
             )
         )
+
+    def choices(self, axis: Axis) -> tuple[ControllerOptions, ...]:
+        """The designs ``select`` can choose for ``axis``: (primary, *alternatives)."""
+        return tuple(o for o, _ in self._choices[Axis(axis)])
+
+    def select(self, axis: Axis, index: int) -> None:
+        """Step design ``index`` of ``choices(axis)`` for ``axis`` from the next step on."""
+        a = Axis(axis)
+        self._controllers[self.axes.index(a)] = self._choices[a][index][1]
+        self._bind()
 
     @classmethod
     def build(
@@ -126,10 +161,16 @@ class SerialAxes:
         references: Mapping[Axis, NDArray[np.float64]],
         *,
         factory: ControllerFactory | None = None,
+        alternatives: Mapping[Axis, Sequence[ControllerOptions]] | None = None,
     ) -> SerialAxes:
         make = factory or default_factory()
-        ctrls = [make(ControllerKind(kind), Axis(a), options) for a in axes]
-        return cls(ctrls, axes, references)
+        k = ControllerKind(kind)
+        ctrls = [make(k, Axis(a), options) for a in axes]
+        alts = {
+            Axis(a): [(o, make(k, Axis(a), o)) for o in opts]
+            for a, opts in (alternatives or {}).items()
+        }
+        return cls(ctrls, axes, references, alternatives=alts, options=options)
 
     def step(self, states: NDArray[np.float64], k: int) -> tuple[ControlOutput, ...]:
         return tuple(c.step(states[i], b[k : k + n]) for i, c, b, n in self._plan)
@@ -155,13 +196,16 @@ def _worker(
     options: ControllerOptions,
     reference: NDArray[np.float64],
     factory: ControllerFactory | None,
+    alternatives: Sequence[ControllerOptions] = (),
 ) -> None:
-    """Worker process: design the controller, then answer step requests until told to stop."""
+    """Worker process: design the controller (and its alternatives), then answer step and
+    select requests until told to stop."""
     try:
         make = factory or default_factory()
-        ctrl = make(kind, axis, options)
+        designs = [make(kind, axis, o) for o in (options, *alternatives)]
+        ctrl = designs[0]
         rows = int(ctrl.window_rows)
-        if rows > reference.shape[0]:
+        if rows > reference.shape[0] or any(int(d.window_rows) != rows for d in designs):
             raise ValueError(
                 f"axis {axis.value} needs {rows} rows, buffer has {reference.shape[0]}"
             )
@@ -184,6 +228,9 @@ def _worker(
             if msg == _RESET:
                 ctrl.reset()
                 continue
+            if len(msg) == _SELECT.size and msg[:1] == b"s":
+                ctrl = designs[_SELECT.unpack(msg)[1]]
+                continue
             return
         k, x[0], x[1] = unpack(msg)
         out = ctrl.step(x, buf[k : k + rows])
@@ -202,8 +249,11 @@ class AxisPool:
         *,
         factory: ControllerFactory | None = None,
         start_timeout_s: float = 600.0,
+        alternatives: Mapping[Axis, Sequence[ControllerOptions]] | None = None,
     ) -> None:
         self.axes = tuple(Axis(a) for a in axes)
+        alts = {Axis(a): tuple(o) for a, o in (alternatives or {}).items()}
+        self._choices = {a: (options, *alts.get(a, ())) for a in self.axes}
         ctx = mp.get_context("spawn")
         self._conns: list[Any] = []
         self._procs: list[Any] = []
@@ -220,6 +270,7 @@ class AxisPool:
                             options,
                             np.asarray(references[axis]),
                             factory,
+                            alts.get(axis, ()),
                         ),
                         name=f"axis-{axis.value}",
                         daemon=True,
@@ -260,6 +311,14 @@ class AxisPool:
     def reset(self) -> None:
         for conn in self._conns:
             conn.send_bytes(_RESET)
+
+    def choices(self, axis: Axis) -> tuple[ControllerOptions, ...]:
+        return self._choices[Axis(axis)]
+
+    def select(self, axis: Axis, index: int) -> None:
+        if not 0 <= index < len(self._choices[Axis(axis)]):
+            raise IndexError(f"axis {Axis(axis).value} has no design {index}")
+        self._conns[self.axes.index(Axis(axis))].send_bytes(_SELECT.pack(b"s", index))
 
     def close(self) -> None:
         """Stop the workers (idempotent)."""
@@ -317,6 +376,12 @@ class LatencyCompensated:
     def close(self) -> None:
         self._inner.close()
 
+    def choices(self, axis: Axis) -> tuple[ControllerOptions, ...]:
+        return self._inner.choices(axis)
+
+    def select(self, axis: Axis, index: int) -> None:
+        self._inner.select(axis, index)
+
     def __enter__(self) -> LatencyCompensated:
         return self
 
@@ -333,15 +398,19 @@ def make_axis_set(
     parallel: bool = False,
     factory: ControllerFactory | None = None,
     latency_s: float = 0.0,
+    alternatives: Mapping[Axis, Sequence[ControllerOptions]] | None = None,
 ) -> SerialAxes | AxisPool | LatencyCompensated:
     """Serial controllers, or the process pool when ``parallel``; compensating a known input
-    delay of ``latency_s`` [s] when it is positive (``controller.options.latency_s``)."""
+    delay of ``latency_s`` [s] when it is positive (``controller.options.latency_s``);
+    ``alternatives``: other designs per axis for ``select`` (module docstring)."""
     k = ControllerKind(kind)
     inner: SerialAxes | AxisPool
     if parallel:
-        inner = AxisPool(k, axes, options, references, factory=factory)
+        inner = AxisPool(k, axes, options, references, factory=factory, alternatives=alternatives)
     else:
-        inner = SerialAxes.build(k, axes, options, references, factory=factory)
+        inner = SerialAxes.build(
+            k, axes, options, references, factory=factory, alternatives=alternatives
+        )
     if latency_s > 0.0:
         try:
             return LatencyCompensated(inner, references, latency_s)

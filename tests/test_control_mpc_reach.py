@@ -15,7 +15,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from groundstation.control.condensing import condense, reach_half_widths
+from groundstation.control.condensing import condense, reach_bounds
 from groundstation.control.controller import ControllerKind, ControllerOptions, ControlStatus
 from groundstation.control.diagnostics import QpOutcome, QpStage
 from groundstation.control.factory import make_axis_controller
@@ -27,11 +27,13 @@ SHORT = replace(ControllerOptions(), horizon=60)
 
 
 @pytest.mark.parametrize("kind", ["mpc", "mpcmb"])
-def test_reach_half_widths_are_attained_by_the_bang_bang_input(kind: str) -> None:
+def test_reach_bounds_are_attained_by_the_bang_bang_input(kind: str) -> None:
     model = axis_model(Axis.Z)
     ctrl = build_mpc(model, SHORT) if kind == "mpc" else build_mpcmb(model, ControllerOptions())
     problem = ctrl.problem
-    widths = reach_half_widths(problem).reshape(problem.stages, 2)
+    lo, hi = reach_bounds(problem)
+    np.testing.assert_allclose(lo, -hi, rtol=0, atol=1e-15)  # the symmetric box
+    widths = hi.reshape(problem.stages, 2)
     G = condense(problem, hessian=np.eye(problem.moves)).Gamma[1:]  # (S, 2, n_m)
     x0 = np.array([0.3, -0.5])
     free = problem.rollout(x0, np.zeros(problem.moves))[1:]
@@ -66,7 +68,7 @@ def test_a_certified_step_is_one_daqp_finds_infeasible(p: float, v: float, ref: 
     Xs = X[1:].reshape(-1)
     hi = ctrl._x_hi
     result = ctrl._solver.solve(
-        lo_u=-ctrl._u_max - m,
+        lo_u=ctrl._u_lo - m,
         hi_u=ctrl._u_max - m,
         lo_x=-hi - Xs,
         hi_x=hi - Xs,
@@ -106,7 +108,7 @@ def test_below_the_floor_on_the_ground_is_infeasible_without_a_solve() -> None:
 
 def test_the_problem_of_the_mpc_is_the_one_bounded() -> None:
     problem = mpc_problem(axis_model(Axis.Z), SHORT)
-    w = reach_half_widths(problem).reshape(problem.stages, 2)
+    w = reach_bounds(problem)[1].reshape(problem.stages, 2)
     t = np.arange(1, problem.stages + 1) * 0.01
     # a double integrator from rest under ±u_max: ½ u_max t² and u_max t
     np.testing.assert_allclose(w[:, 0], 0.5 * 5.0 * t**2, rtol=1e-9)

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import math
 import re
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -23,6 +24,7 @@ from groundstation.control.design_estimate import (
 )
 from groundstation.core.command import CommandMode, ThrustMap
 from groundstation.core.errors import MissionError
+from groundstation.core.thrust_map import ThrustCommandMap
 from groundstation.mission import (
     DEFAULT_URI,
     MAX_FILE_BYTES,
@@ -30,6 +32,7 @@ from groundstation.mission import (
     load_mission,
     parse_mission,
 )
+from groundstation.mission.values import vehicle_z_bounds
 
 MISSIONS = sorted(Path(__file__).resolve().parent.parent.glob("missions/*.toml"))
 MAIN = Path(__file__).resolve().parent.parent / "missions" / "lab_lemniscate_eic.toml"
@@ -90,7 +93,11 @@ def test_zdistance_variant_differs_only_in_mode():
     a = load_mission(MAIN)
     b = load_mission(MAIN.with_name("lab_lemniscate_eic_zdistance.toml"))
     assert b.command_mode is CommandMode.ZDISTANCE
-    assert a.controller == b.controller
+    # the z input box is the vehicle's in thrust mode only (the firmware holds z otherwise)
+    assert b.controller.options.z_input_bounds is None
+    assert replace(a.controller, options=replace(a.controller.options, z_input_bounds=None)) == (
+        b.controller
+    )
     assert a.takeoff.height_m == b.takeoff.height_m
     np.testing.assert_array_equal(a.takeoff.start, b.takeoff.start)
     np.testing.assert_array_equal(a.geofence.lo, b.geofence.lo)
@@ -420,8 +427,28 @@ def test_thrust_map_defaults_to_the_stock_firmware_and_is_carried_through():
 
 
 def test_options_default_to_the_controllers_own_defaults():
-    opts = parse_mission(MINIMAL).controller.options
-    assert opts == ControllerOptions()
+    m = parse_mission(MINIMAL)
+    opts = m.controller.options
+    # but for the z input box, which is the vehicle's (docs/control.md#vehicle-input-bounds)
+    assert replace(opts, z_input_bounds=None) == ControllerOptions()
+    assert opts.z_input_bounds == vehicle_z_bounds(m)
+    lo, hi = opts.z_input_bounds
+    # the stock 2.1+ ceiling through the map, 32 g: (F_max/m - g) on both sides
+    ceiling = min(m.limits.max_thrust_n, ThrustCommandMap(m.vehicle.thrust_map).ceiling_n)
+    assert hi == pytest.approx(ceiling / m.limits.mass_kg - 9.81) and lo == -hi
+    assert 3.8 < hi < 5.0
+
+
+def test_z_authority_is_carried_through_and_a_bad_value_names_the_choices():
+    paper = parse_mission(_mutate("[geofence]", '[vehicle]\nz_authority = "paper"\n[geofence]'))
+    assert paper.controller.options.z_input_bounds is None
+    asym = parse_mission(
+        _mutate("[geofence]", '[vehicle]\nz_authority = "asymmetric"\n[geofence]')
+    )
+    assert asym.controller.options.z_input_bounds[0] == -5.0  # the floor allows -g < -5
+    with pytest.raises(MissionError, match="z_authority") as exc:
+        parse_mission(_mutate("[geofence]", '[vehicle]\nz_authority = "loose"\n[geofence]'))
+    assert "symmetric" in str(exc.value)
 
 
 LEMNISCATE = MINIMAL.replace(

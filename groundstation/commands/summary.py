@@ -64,6 +64,12 @@ def summary_lines(result: FlightResult, metrics: RunMetrics) -> list[str]:
             f"thrust: motor lag {lag}; at the {result.thrust_limit_n:.3f} N limit on "
             f"{result.stats.thrust_limited} track ticks"
         )
+        box = result.z_input_bounds
+        calibration.append(
+            "z design: the paper's input box ±5 m/s²"
+            if box is None
+            else f"z design: input box [{box[0]:.2f}, {box[1]:.2f}] m/s² (the vehicle's thrust)"
+        )
     return calibration + [
         f"track phase: {metrics.steps} steps over {metrics.duration_s:.2f} s, "
         f"N_s = {metrics.control_actions} control actions sent, overruns {metrics.overruns}",

@@ -8,7 +8,9 @@ per-stage weights::
 
     J(m) = (x_0 - x̄_0)ᵀQ(x_0 - x̄_0)
          + Σ_{i=1}^{S} w_i (x_i - x̄_i)ᵀ Q (x_i - x̄_i) + Σ_{i=0}^{S-1} ρ_i u_iᵀ R u_i
-    s.t. |u_i| ≤ u_max (i < S),   |x_i| ≤ x_max elementwise (1 ≤ i ≤ S).
+    s.t. u_lo ≤ u_i ≤ u_hi (i < S),   |x_i| ≤ x_max elementwise (1 ≤ i ≤ S)
+
+(``u_hi = u_max``, ``u_lo = u_min``, by default ``-u_max``).
 
 ``x̄_i`` is row ``sample_index[i]`` of the controller's window. The state at
 ``i = 0`` is given, so its term is a constant and it carries no constraint.
@@ -48,7 +50,13 @@ class StageProblem:
     sample_index: NDArray[np.intp] = field(repr=False)  # (S+1,) window row of x̄_i
     stage_duration: NDArray[np.float64] = field(repr=False)  # (S,) [s] length of stage i
     x_max: NDArray[np.float64]  # (2,) [m, m/s] |x_i| ≤ x_max
-    u_max: float  # [m/s²] |u_i| ≤ u_max
+    u_max: float  # [m/s²] u_i ≤ u_max
+    u_min: float | None = None  # [m/s²] u_i ≥ u_min; None: -u_max
+
+    @property
+    def u_lo(self) -> float:
+        """[m/s²] the lower input bound."""
+        return -self.u_max if self.u_min is None else float(self.u_min)
 
     @property
     def stages(self) -> int:
@@ -97,7 +105,13 @@ class StageProblem:
         """Largest constraint violation of a plan (≤ 0 when feasible) [m, m/s or m/s²]."""
         X = self.rollout(x0, moves)
         u = self.blocking @ moves
-        return float(max(np.max(np.abs(u)) - self.u_max, np.max(np.abs(X[1:]) - self.x_max)))
+        return float(
+            max(
+                np.max(u) - self.u_max,
+                self.u_lo - np.min(u),
+                np.max(np.abs(X[1:]) - self.x_max),
+            )
+        )
 
 
 @dataclass(frozen=True)
@@ -168,21 +182,28 @@ def condense(problem: StageProblem, hessian: NDArray[np.float64] | None = None) 
     return Condensed(Phi=Phi, Gamma=Gamma, H=H, Fx=Fx, Fr=Fr.reshape(n, -1))
 
 
-def reach_half_widths(problem: StageProblem) -> NDArray[np.float64]:
-    """``u_max ‖Γ_x,r‖₁`` for every state row r of x_1 … x_S (stacked as ``state_rows``): (2S,).
+def reach_bounds(problem: StageProblem) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """``(lo, hi)``: the interval row r of ``Γ_x m`` spans over all moves in the input box, for
+    every state row r of x_1 … x_S (stacked as ``state_rows``): two (2S,) arrays.
 
-    Over all moves with ``|m_j| ≤ u_max`` row r of ``Γ_x m`` spans exactly
-    ``[-u_max ‖Γ_x,r‖₁, u_max ‖Γ_x,r‖₁]``; the predicted state row with no input, ``Φ x_0``,
-    plus this interval is everything the input box can reach (the state box ignored).
-    O(S n_m) by the recursion of ``condense`` (no Hessian).
+    With ``Γ⁺ = max(Γ, 0)``, ``Γ⁻ = min(Γ, 0)`` and ``u_lo ≤ m_j ≤ u_hi``, row r spans exactly
+    ``lo_r = u_lo Σ_j Γ⁺_rj + u_hi Σ_j Γ⁻_rj`` to ``hi_r = u_hi Σ_j Γ⁺_rj + u_lo Σ_j Γ⁻_rj``
+    (each end attained by the bang-bang move ``m_j = u_hi`` or ``u_lo`` by the sign of
+    ``Γ_rj``); ``±u_max ‖Γ_x,r‖₁`` for the symmetric box. The predicted state row with no
+    input, ``Φ x_0``, plus this interval is everything the input box can reach (the state
+    box ignored). O(S n_m) by the recursion of ``condense`` (no Hessian).
     """
     S, n = problem.stages, problem.moves
-    widths = np.empty((S, 2))
+    pos = np.empty((S, 2))
+    neg = np.empty((S, 2))
     G = np.zeros((2, n))
     for i in range(S):
         G = problem.A[i] @ G + problem.B[i] @ problem.blocking[i : i + 1]
-        widths[i] = np.abs(G).sum(axis=1)
-    return problem.u_max * widths.reshape(-1)
+        pos[i] = np.maximum(G, 0.0).sum(axis=1)
+        neg[i] = np.minimum(G, 0.0).sum(axis=1)
+    lo, hi = problem.u_lo, problem.u_max
+    p, q = pos.reshape(-1), neg.reshape(-1)
+    return lo * p + hi * q, hi * p + lo * q
 
 
 StateDelta = Callable[[NDArray[np.float64]], NDArray[np.float64]]

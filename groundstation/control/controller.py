@@ -99,6 +99,9 @@ class ControllerOptions:
     reference_solver: bool = False  # MPC/MPCMB: use the CVXPY + Clarabel formulation
     qp_budget_s: float | None = 0.01  # MPC/MPCMB: QP time budget of an axis step [s]; None: none
     qp_iteration_limit: int | None = None  # MPC/MPCMB: daqp iterations a step; None: from budget
+    # (u_lo, u_hi) [m/s²] the z axis' input box instead of the paper's ±u_max: what the
+    # vehicle's thrust can give (docs/control.md#vehicle-input-bounds); None: the paper's
+    z_input_bounds: tuple[float, float] | None = None
 
 
 @dataclass(frozen=True)

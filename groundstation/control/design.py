@@ -4,7 +4,7 @@ For each gain level ``j ∈ {h, m, l}`` (weights from the preset, docs/control.m
 the DARE design ``K_j, P_j, A_Kj, G_j``; the preview gains
 ``L_j,i = G_j (A_Kjᵀ)ⁱ Q_j`` (i = 0..N-1) and the setpoint gain
 ``L_j,sp = G_j (I - A_Kjᵀ)⁻¹ Q_j``; and the maximal positively invariant set
-``Ω_j`` of ``e⁺ = A_Kj e`` under the state box and ``|K_j e| ≤ u_max``
+``Ω_j`` of ``e⁺ = A_Kj e`` under the state box and ``u_lo ≤ -K_j e ≤ u_hi``
 (Gilbert & Tan, minimal H-representation).
 
 Designs are kept in the design cache (``groundstation.control.design_cache``: arrays and
@@ -93,6 +93,8 @@ def design_inputs(model: AxisModel, options: ControllerOptions) -> dict[str, obj
         "B": model.B,
         "x_max": model.x_max,
         "u_max": model.u_max,
+        # only an asymmetric box adds a key: the paper's designs keep their hashes
+        **({} if model.symmetric else {"u_min": model.u_lo}),
         "Ts": model.Ts,
         "weights": {
             level.value: {"Q": w.Q, "R": w.R}
@@ -178,7 +180,7 @@ def compute_level(model: AxisModel, w: Weights, level: GainLevel, horizon: int) 
     Lsp = setpoint_gain(d)
     t1 = time.perf_counter()
     checkpoint()
-    X = closed_loop_constraints(K=d.K, x_max=model.x_max, u_max=model.u_max)
+    X = closed_loop_constraints(K=d.K, x_max=model.x_max, u_max=model.u_hi, u_min=model.u_lo)
     omega = max_positively_invariant_set(d.A_K, X)
     omega.vertices()  # computed now so that the cached design carries them
     t2 = time.perf_counter()

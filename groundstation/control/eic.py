@@ -61,7 +61,7 @@ class EicController(HighLowLaws):
         x0, x1 = float(x[0]), float(x[1])
         xbar = window[0]
         xb0, xb1 = float(xbar[0]), float(xbar[1])
-        u_max = self._u_max
+        u_lo, u_max = self._u_lo, self._u_max
         a, b = self._box_h
         inside = abs(x0 - xb0) <= a and abs(x1 - xb1) <= b  # e = x - x̄ in the inner box
         if not inside:
@@ -69,7 +69,7 @@ class EicController(HighLowLaws):
             inside = bool((np.dot(self._Fh, e, out=self._buf_h) <= self._gh).all())
         if inside:
             u = float(self._gain_h @ window.ravel()) - self._kh0 * x0 - self._kh1 * x1
-            u = min(max(u, -u_max), u_max)
+            u = min(max(u, u_lo), u_lo, u_max)
             return ControlOutput(u, ControlStatus.OK, 0.0, EicBranch.HIGH, time.perf_counter() - t0)
         sp_m = float(self._sp_m[0]) * xb0 + float(self._sp_m[1]) * xb1
         if (np.dot(self._Fm, e, out=self._buf_m) <= self._gm).all():
@@ -77,7 +77,7 @@ class EicController(HighLowLaws):
             if res.feasible:
                 p_h = float(self._gain_h @ window.ravel())
                 c = res.c
-                u = interpolated_input(c, res.r, x0, x1, self._km, sp_m, self._kh, p_h, u_max)
+                u = interpolated_input(c, res.r, x0, x1, self._km, sp_m, self._kh, p_h, u_lo, u_max)
                 return ControlOutput(
                     u, ControlStatus.OK, c, EicBranch.MEDIUM_HIGH, time.perf_counter() - t0
                 )
@@ -86,10 +86,10 @@ class EicController(HighLowLaws):
         res = self._lp_lm.solve(x, self._zero, xbar)
         if not res.feasible:
             u = sp_l - self._kl0 * x0 - self._kl1 * x1
-            u = min(max(u, -u_max), u_max)
+            u = min(max(u, u_lo), u_lo, u_max)
             return ControlOutput(
                 u, ControlStatus.FALLBACK, 1.0, EicBranch.OUTSIDE, time.perf_counter() - t0
             )
         c = res.c
-        u = interpolated_input(c, res.r, x0, x1, self._kl, sp_l, self._km, sp_m, u_max)
+        u = interpolated_input(c, res.r, x0, x1, self._kl, sp_l, self._km, sp_m, u_lo, u_max)
         return ControlOutput(u, ControlStatus.OK, c, EicBranch.LOW_MEDIUM, time.perf_counter() - t0)

@@ -23,7 +23,7 @@ from groundstation.control.condensing import (
     StageProblem,
     StateDelta,
     condense,
-    reach_half_widths,
+    reach_bounds,
 )
 from groundstation.control.controller import (
     ControllerKind,
@@ -46,7 +46,8 @@ logger = logging.getLogger(__name__)
 
 STALE_FRACTION = 0.25
 """daqp's working sets count as stale when this step's ``m*`` differs from the last QP
-step's (shifted by one step) by more than this fraction of ``u_max`` somewhere."""
+step's (shifted by one step) by more than this fraction of the input box's half width
+somewhere."""
 
 
 MPC_DESIGN_VERSION = "exact-mpc-1"
@@ -64,8 +65,18 @@ def mpc_design_key(
     its design hash: the stage problem (every array), the per-step limits (budget, explicit
     limit, cost model and the caps they give), every ``ControllerOptions`` field, the design
     version and the library versions."""
-    fields = {f.name: getattr(options, f.name) for f in dataclasses.fields(options)}
-    problem_arrays = {f.name: getattr(problem, f.name) for f in dataclasses.fields(problem)}
+    # z_input_bounds is in the problem's input box; an unset field adds no key, so the
+    # paper's (symmetric) designs keep their hashes
+    fields = {
+        f.name: getattr(options, f.name)
+        for f in dataclasses.fields(options)
+        if f.name != "z_input_bounds"
+    }
+    problem_arrays = {
+        f.name: getattr(problem, f.name)
+        for f in dataclasses.fields(problem)
+        if not (f.name == "u_min" and problem.u_min is None)
+    }
     return design_cache.content_key(
         f"{kind.value}-{axis}",
         {
@@ -177,7 +188,9 @@ class ExactBoxMpc:
         self._state_delta = state_delta
         S = problem.stages
         self._x_hi = np.tile(problem.x_max, S)  # (2S,)
-        self._reach = reach_half_widths(problem)  # (2S,) what the input box can move each row
+        # (2S,) each: how far down and up the input box can move each row
+        self._reach_lo, self._reach_hi = reach_bounds(problem)
+        self._u_lo = problem.u_lo
         self._u_max = problem.u_max
         idx = problem.sample_index
         contiguous = bool(np.array_equal(idx, np.arange(idx.shape[0])))
@@ -214,9 +227,14 @@ class ExactBoxMpc:
         self, x: NDArray[np.float64], refs: NDArray[np.float64]
     ) -> tuple[NDArray[np.float64], NDArray[np.float64], QpResult | None]:
         m, X = self._unconstrained(x, refs)
-        umax = self._u_max
+        ulo, umax = self._u_lo, self._u_max
         Xs = X[1:].reshape(-1)
-        if np.max(np.abs(m)) <= umax and np.all(Xs <= self._x_hi) and np.all(Xs >= -self._x_hi):
+        if (
+            np.max(m) <= umax
+            and np.min(m) >= ulo
+            and np.all(Xs <= self._x_hi)
+            and np.all(Xs >= -self._x_hi)
+        ):
             self._qp_last_step = False
             return m, X, None
         # A state outside the box that no admissible input brings back in time (a vehicle on
@@ -224,9 +242,10 @@ class ExactBoxMpc:
         # the input box can reach, so the QP is infeasible. Said without a solve, which would
         # spend its iterations on all 2S state rows to find the same.
         free = Xs - self._state_delta(m)  # Φ x_0: the predicted states with no input
-        reach = self._reach
         tol = RELAXED_PRIMAL_TOL  # the most the solver's own retry accepts
-        if np.any(free - reach > self._x_hi + tol) or np.any(free + reach < -self._x_hi - tol):
+        if np.any(free + self._reach_lo > self._x_hi + tol) or np.any(
+            free + self._reach_hi < -self._x_hi - tol
+        ):
             self._qp_last_step = False
             infeasible = QpResult(
                 np.zeros_like(m),
@@ -242,13 +261,11 @@ class ExactBoxMpc:
         # its m* shifted by a step is close to this one (the receding horizon). Otherwise
         # (a jump of the reference, unrelated problems one after another) they are stale.
         n, s = m.shape[0], self._shift
-        fresh = (
-            self._qp_last_step
-            and float(np.max(np.abs(m[: n - s] - self._m_prev[s:]))) <= STALE_FRACTION * umax
-        )
+        stale = STALE_FRACTION * 0.5 * (umax - ulo)
+        fresh = self._qp_last_step and float(np.max(np.abs(m[: n - s] - self._m_prev[s:]))) <= stale
         self._m_prev[:] = m
         result = self._solver.solve(
-            lo_u=-umax - m,
+            lo_u=ulo - m,
             hi_u=umax - m,
             lo_x=-self._x_hi - Xs,
             hi_x=self._x_hi - Xs,
@@ -276,7 +293,6 @@ class ExactBoxMpc:
     def step(self, x: NDArray[np.float64], window: NDArray[np.float64]) -> ControlOutput:
         t0 = time.perf_counter()
         m, _, result = self._solve(x, self._refs(window))
-        umax = self._u_max
         if result is None:
             u0 = float(m[0])
             status = ControlStatus.OK
@@ -310,7 +326,7 @@ class ExactBoxMpc:
                     fallback=fallback,
                     fallback_iterations=fallback_iterations,
                 )
-        u0 = min(max(u0, -umax), umax)
+        u0 = min(max(u0, self._u_lo), self._u_max)
         return ControlOutput(
             u=u0, status=status, solve_time_s=time.perf_counter() - t0, qp=diagnostics
         )

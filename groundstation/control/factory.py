@@ -11,9 +11,17 @@ import logging
 
 from groundstation.control.controller import AxisController, ControllerKind, ControllerOptions
 from groundstation.control.lqr_tracker import window_rows_for
-from groundstation.control.model import Axis, axis_model
+from groundstation.control.model import Axis, AxisModel, axis_model
 
 logger = logging.getLogger(__name__)
+
+
+def controller_model(axis: Axis | str, options: ControllerOptions) -> AxisModel:
+    """The model a controller of ``axis`` is designed on: the paper's, with
+    ``options.z_input_bounds`` as the z axis' input box when set."""
+    a = Axis(axis)
+    bounds = options.z_input_bounds if a is Axis.Z else None
+    return axis_model(a, input_bounds=bounds)
 
 
 def make_axis_controller(
@@ -31,30 +39,31 @@ def make_axis_controller(
     opts = options if options is not None else ControllerOptions()
     k = ControllerKind(kind)
     a = Axis(axis)
+    model = controller_model(a, opts)
     match k:
         case ControllerKind.LQR:
             from groundstation.control.design import design_axis
             from groundstation.control.lqr_tracker import LqrTracker
 
-            return LqrTracker(design_axis(a, opts))
+            return LqrTracker(design_axis(a, opts, model=model))
         case ControllerKind.IC:
             from groundstation.control.design import design_axis
             from groundstation.control.ic import IcController
 
-            return IcController(design_axis(a, opts), lp_method=lp_method)
+            return IcController(design_axis(a, opts, model=model), lp_method=lp_method)
         case ControllerKind.EIC:
             from groundstation.control.design import design_axis
             from groundstation.control.eic import EicController
 
-            return EicController(design_axis(a, opts), lp_method=lp_method)
+            return EicController(design_axis(a, opts, model=model), lp_method=lp_method)
         case ControllerKind.MPC:
             from groundstation.control.mpc import build_mpc
 
-            return build_mpc(axis_model(a), opts)
+            return build_mpc(model, opts)
         case ControllerKind.MPCMB:
             from groundstation.control.mpcmb import build_mpcmb
 
-            return build_mpcmb(axis_model(a), opts)
+            return build_mpcmb(model, opts)
     raise ValueError(f"unknown controller kind {kind!r}")  # unreachable for a ControllerKind
 
 
@@ -65,7 +74,7 @@ def design_key(
     ``AxisDesign.key`` for LQR/IC/eIC, ``ExactBoxMpc.design_key`` for MPC/MPCMB."""
     opts = options if options is not None else ControllerOptions()
     k = ControllerKind(kind)
-    model = axis_model(Axis(axis))
+    model = controller_model(axis, opts)
     if k is ControllerKind.MPC:
         from groundstation.control.mpc import design_key as mpc_key
 
@@ -92,7 +101,7 @@ def step_limits(
     from groundstation.control.mpcmb import mpcmb_problem
 
     problem = (mpc_problem if k is ControllerKind.MPC else mpcmb_problem)(
-        axis_model(Axis(axis)), opts
+        controller_model(axis, opts), opts
     )
     return limits_of(opts, problem).describe()
 

@@ -8,6 +8,7 @@ saturated preview tracker. Otherwise solve (only Ω_h is shifted)
 and apply ``u = sat([-K_l r + c L_l R_k] + [-K_h (x - r) + (1 - c) L_h R_k])``.
 If the LP is infeasible (``x ∉ Ω_l``) the step falls back to the saturated
 low-gain tracker ``sat(-K_l x + L_l R_k)`` with status FALLBACK and ``c = 1``.
+``sat`` clips to the model's input box ``[u_lo, u_hi]`` (the sets are designed in it).
 """
 
 from __future__ import annotations
@@ -43,7 +44,8 @@ def interpolated_input(
     p_outer: float,
     k_inner: tuple[float, float],
     p_inner: float,
-    u_max: float,
+    u_lo: float,
+    u_hi: float,
 ) -> float:
     """``sat([-K_o r + c p_o] + [-K_i (x - r) + (1 - c) p_i])``: each law applied to its part
     of the decomposition ``x = r + (x - r)``, its reference term weighted by its share
@@ -57,7 +59,7 @@ def interpolated_input(
         - k_inner[1] * (x1 - r1)
         + (1.0 - c) * p_inner
     )
-    return min(max(u, -u_max), u_max)
+    return min(max(u, u_lo), u_hi)
 
 
 class HighLowLaws:
@@ -84,6 +86,7 @@ class HighLowLaws:
         # |e| inside this box ⇒ e ∈ Ω_h: eIC's steps there skip the F_h e ≤ g_h product
         self._box_h = high.omega.inner_box()
         self._zero = np.zeros(2)
+        self._u_lo = float(design.model.u_lo)
         self._u_max = float(design.model.u_max)
 
     def reset(self) -> None:
@@ -108,19 +111,19 @@ class IcController(HighLowLaws):
         p_h = float(self._gain_h @ w)
         x0, x1 = float(x[0]), float(x[1])
         xbar = window[0]
-        u_max = self._u_max
+        u_lo, u_max = self._u_lo, self._u_max
         if (np.dot(self._Fh, x - xbar, out=self._buf_h) <= self._gh).all():
             u = p_h - self._kh0 * x0 - self._kh1 * x1
-            u = min(max(u, -u_max), u_max)
+            u = min(max(u, u_lo), u_max)
             return ControlOutput(u, ControlStatus.OK, 0.0, EicBranch.HIGH, time.perf_counter() - t0)
         p_l = float(self._gain_l @ w)
         res = self._lp.solve(np.asarray(x, dtype=float), self._zero, xbar)
         if not res.feasible:
             u = p_l - self._kl0 * x0 - self._kl1 * x1
-            u = min(max(u, -u_max), u_max)
+            u = min(max(u, u_lo), u_max)
             return ControlOutput(
                 u, ControlStatus.FALLBACK, 1.0, EicBranch.OUTSIDE, time.perf_counter() - t0
             )
         c = res.c
-        u = interpolated_input(c, res.r, x0, x1, self._kl, p_l, self._kh, p_h, u_max)
+        u = interpolated_input(c, res.r, x0, x1, self._kl, p_l, self._kh, p_h, u_lo, u_max)
         return ControlOutput(u, ControlStatus.OK, c, EicBranch.LOW_HIGH, time.perf_counter() - t0)

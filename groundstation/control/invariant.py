@@ -1,7 +1,7 @@
 """Maximal positively invariant sets (Gilbert & Tan 1991).
 
 For the autonomous closed loop ``e⁺ = A_K e`` and the constraint polytope
-``X = {e | H e ≤ h}`` (state box and ``|K e| ≤ u_max``), the maximal
+``X = {e | H e ≤ h}`` (state box and ``u_lo ≤ -K e ≤ u_hi``), the maximal
 positively invariant set is
 
     O_∞ = {e | H A_Kʲ e ≤ h,  j = 0, 1, 2, …}.
@@ -38,12 +38,18 @@ MAX_ITERATIONS = 100_000
 
 
 def closed_loop_constraints(
-    *, K: NDArray[np.float64], x_max: NDArray[np.float64], u_max: float
+    *,
+    K: NDArray[np.float64],
+    x_max: NDArray[np.float64],
+    u_max: float,
+    u_min: float | None = None,
 ) -> Polytope:
-    """``X = {e | |e_i| ≤ x_max_i, |K e| ≤ u_max}`` (K is (1, n) or (n,))."""
+    """``X = {e | |e_i| ≤ x_max_i, u_min ≤ -K e ≤ u_max}`` (K is (1, n) or (n,); ``u_min``
+    None: ``-u_max``, the symmetric box)."""
     Kr = np.asarray(K, dtype=float).reshape(1, -1)
+    lo = -u_max if u_min is None else u_min
     box = Polytope.from_bounds(-np.asarray(x_max), np.asarray(x_max))
-    inp = Polytope(np.vstack([Kr, -Kr]), np.array([u_max, u_max]))
+    inp = Polytope(np.vstack([Kr, -Kr]), np.array([-lo, u_max]))
     return box.intersect(inp)
 
 

@@ -1,6 +1,6 @@
 """The saturated tracking LQR with preview (Anderson & Moore), one axis.
 
-    u_k = sat( -K_h x_k + Σ_{i=0}^{N-1} L_i x̄_{k+i} ),   sat(u) = clip(u, -u_max, u_max)
+    u_k = sat( -K_h x_k + Σ_{i=0}^{N-1} L_i x̄_{k+i} ),   sat(u) = clip(u, u_lo, u_hi)
 
 with ``L_i = G (A_Kᵀ)ⁱ Q`` (groundstation.control.lqr). The preview sum is one
 dot product of the flat gain ``[L_0, L_1, …]`` with ``window.ravel()``. With
@@ -67,6 +67,7 @@ class LqrTracker:
         self._window_shape = (self.window_rows, 2)
         self._k0, self._k1 = (float(v) for v in high.K)
         self._gain = flat_preview_gain(high.preview, opts.preview_window)
+        self._u_lo = float(design.model.u_lo)
         self._u_max = float(design.model.u_max)
 
     def reset(self) -> None:
@@ -78,7 +79,7 @@ class LqrTracker:
             check_window(window, self.window_rows)
         p = float(self._gain @ window.ravel())
         u = p - self._k0 * float(x[0]) - self._k1 * float(x[1])
-        u = min(max(u, -self._u_max), self._u_max)
+        u = min(max(u, self._u_lo), self._u_max)
         return ControlOutput(
             u=u,
             status=ControlStatus.OK,

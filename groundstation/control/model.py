@@ -7,13 +7,16 @@ Each translational axis is a discrete double integrator with state
 
     x⁺ = A x + B u,   A = [[1, Ts], [0, 1]],   B = [[Ts²/2], [Ts]]
 
-State box ``|p| ≤ p_max``, ``|v| ≤ v_max``; input box ``|u| ≤ u_max``.
-The z axis works in ``height - 1.25 m`` so that its ±1.25 m box is the
-0–2.5 m room.
+State box ``|p| ≤ p_max``, ``|v| ≤ v_max``; input box ``u_lo ≤ u ≤ u_hi``, the paper's
+``|u| ≤ u_max`` unless a vehicle's thrust authority narrows it (``with_input_bounds``: the
+z axis of a vehicle whose thrust ceiling gives less than ``g + u_max`` upward,
+docs/control.md#vehicle-input-bounds). The z axis works in ``height - 1.25 m`` so that its
+±1.25 m box is the 0–2.5 m room.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from enum import Enum
 
@@ -116,7 +119,40 @@ class AxisModel:
     A: NDArray[np.float64] = field(repr=False)  # (2, 2)
     B: NDArray[np.float64] = field(repr=False)  # (2, 1)
     x_max: NDArray[np.float64]  # (2,) [m, m/s], symmetric bound |x_i| ≤ x_max_i
-    u_max: float  # [m/s²], |u| ≤ u_max
+    u_max: float  # [m/s²] upper input bound u ≤ u_max (= u_hi)
+    u_min: float | None = None  # [m/s²] lower input bound u ≥ u_min; None: -u_max
+
+    def __post_init__(self) -> None:
+        lo, hi = self.u_lo, self.u_max
+        if not (math.isfinite(lo) and math.isfinite(hi) and lo < 0.0 < hi):
+            raise ValueError(f"the input box [{lo}, {hi}] m/s² must contain 0 in its interior")
+
+    @property
+    def u_lo(self) -> float:
+        """[m/s²] the lower input bound."""
+        return -self.u_max if self.u_min is None else float(self.u_min)
+
+    @property
+    def u_hi(self) -> float:
+        """[m/s²] the upper input bound (``u_max``)."""
+        return self.u_max
+
+    @property
+    def symmetric(self) -> bool:
+        """``u_lo = -u_hi``."""
+        return self.u_lo == -self.u_max
+
+    def with_input_bounds(self, u_lo: float, u_hi: float) -> AxisModel:
+        """The same axis with the input box ``[u_lo, u_hi]`` (u_lo < 0 < u_hi) [m/s²]."""
+        return AxisModel(
+            axis=self.axis,
+            Ts=self.Ts,
+            A=self.A,
+            B=self.B,
+            x_max=self.x_max,
+            u_max=float(u_hi),
+            u_min=None if u_lo == -u_hi else float(u_lo),
+        )
 
     @classmethod
     def double_integrator(
@@ -134,7 +170,7 @@ class AxisModel:
             p_max=float(self.x_max[0]),
             v_max=float(self.x_max[1]),
             u_max=self.u_max,
-        )
+        ).with_input_bounds(self.u_lo, self.u_hi)
 
 
 # Lateral input bound: 0.5 f_max/m sin 30° = 0.5 · 0.6 N / 0.03 kg · 0.5 = 5 m/s².
@@ -144,8 +180,12 @@ _BOUNDS: dict[Axis, tuple[float, float, float]] = {
 }
 
 
-def axis_model(axis: Axis | str, Ts: float = TS) -> AxisModel:
-    """The paper's model of one axis (x uses y's constraints)."""
+def axis_model(
+    axis: Axis | str, Ts: float = TS, *, input_bounds: tuple[float, float] | None = None
+) -> AxisModel:
+    """The paper's model of one axis (x uses y's constraints); ``input_bounds`` ``(u_lo,
+    u_hi)`` [m/s²] replaces the paper's ``±u_max`` (a vehicle's z authority)."""
     a = Axis(axis)
     p_max, v_max, u_max = _BOUNDS[a.design_axis]
-    return AxisModel.double_integrator(axis=a, Ts=Ts, p_max=p_max, v_max=v_max, u_max=u_max)
+    m = AxisModel.double_integrator(axis=a, Ts=Ts, p_max=p_max, v_max=v_max, u_max=u_max)
+    return m if input_bounds is None else m.with_input_bounds(*input_bounds)

@@ -63,11 +63,11 @@ class MotorLagCompensator:
         self.gain = lead_gain(self.tau_s, self.target_s, self.Ts)
         self._a = math.exp(-self.Ts / self.tau_s) if self.tau_s > 0.0 else 0.0
 
-    def command(self, desired_n: float, f_max: float) -> float:
-        """The thrust command [N] in ``[0, f_max]`` for the desired ``desired_n`` [N]; the
+    def command(self, desired_n: float, f_max: float, f_min: float = 0.0) -> float:
+        """The thrust command [N] in ``[f_min, f_max]`` for the desired ``desired_n`` [N]; the
         model then advances one period on that command."""
         u = self.thrust_n + self.gain * (desired_n - self.thrust_n)
-        u = 0.0 if u < 0.0 else f_max if u > f_max else u
+        u = f_min if u < f_min else f_max if u > f_max else u
         self.thrust_n = self._a * self.thrust_n + (1.0 - self._a) * u
         return u
 

@@ -5,7 +5,7 @@ current state's reference, so the controller reads N + 1 rows)::
 
     min_{u_0..u_{N-1}}  Σ_{i=0}^{N-1} [(x_i - x̄_i)ᵀQ_h(x_i - x̄_i) + u_iᵀR_h u_i]
                         + (x_N - x̄_N)ᵀQ_h(x_N - x̄_N)
-    s.t. x_{i+1} = A x_i + B u_i,  |u_i| ≤ u_max,  |x_i| ≤ x_max (i = 1..N),  x_0 = x_k.
+    s.t. x_{i+1} = A x_i + B u_i,  u_lo ≤ u_i ≤ u_hi,  |x_i| ≤ x_max (i = 1..N),  x_0 = x_k.
 
 ``Q_h, R_h`` = ``weights(preset, axis, HIGH)``; the terminal weight is ``Q_h``. The state
 of the current step is given, so it carries no constraint (a state outside the box still
@@ -71,6 +71,7 @@ def mpc_problem(model: AxisModel, options: ControllerOptions) -> StageProblem:
         stage_duration=np.full(N, model.Ts),
         x_max=np.array(model.x_max, dtype=float),
         u_max=float(model.u_max),
+        u_min=None if model.symmetric else model.u_lo,
     )
 
 

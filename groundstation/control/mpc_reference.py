@@ -3,7 +3,7 @@
 The same ``condensing.StageProblem`` as the fast path, written out in the states (not condensed)::
 
     min  Σ_{i=1}^{S} w_i ‖Lᵀ(x_i - x̄_i)‖² + Σ_{i=0}^{S-1} ρ_i R u_i²        (Q = L Lᵀ)
-    s.t. x_0 = x_k,  x_{i+1} = A_i x_i + B_i u_i,  u = T m,  |m| ≤ u_max,  |x_i| ≤ x_max (i ≥ 1)
+    s.t. x_0 = x_k,  x_{i+1} = A_i x_i + B_i u_i,  u = T m,  u_lo ≤ m ≤ u_hi,  |x_i| ≤ x_max (i ≥ 1)
 
 ``x_k`` and the sampled window ``x̄_0 … x̄_S`` are CVXPY Parameters, so the problem is
 canonicalised once (seconds at N = 800) and each step only re-solves (tens of ms to about
@@ -78,7 +78,7 @@ class ReferenceMpc:
                 cons.append(
                     x[a + 1 : b + 1, j] == A[j, 0] * x[a:b, 0] + A[j, 1] * x[a:b, 1] + B[j] * u[a:b]
                 )
-        cons += [cp.abs(m) <= problem.u_max]
+        cons += [m <= problem.u_max, m >= problem.u_lo]
         for j in range(2):
             cons.append(cp.abs(x[1:, j]) <= problem.x_max[j])
         L = np.linalg.cholesky(problem.Q)
@@ -131,9 +131,8 @@ class ReferenceMpc:
             u0 = self._fallback(x, window)
             infeasible = "infeasible" in status
             st = ControlStatus.INFEASIBLE if infeasible else ControlStatus.SOLVER_FAILURE
-        umax = self.problem.u_max
         return ControlOutput(
-            u=min(max(u0, -umax), umax),
+            u=min(max(u0, self.problem.u_lo), self.problem.u_max),
             status=st,
             solve_time_s=time.perf_counter() - t0,
             qp=QpDiagnostics(stage=QpStage.FULL, iterations=iterations),

@@ -113,6 +113,7 @@ def mpcmb_problem(model: AxisModel, options: ControllerOptions) -> StageProblem:
         stage_duration=np.concatenate(([model.Ts], np.full(C, options.mpcmb_coarse_ts))),
         x_max=np.array(model.x_max, dtype=float),
         u_max=float(model.u_max),
+        u_min=None if model.symmetric else model.u_lo,
     )
 
 

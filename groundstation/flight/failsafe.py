@@ -73,20 +73,34 @@ class SafetyController:
 
     kind = ControllerKind.LQR
 
-    def __init__(self, axis: str, preset: WeightPreset = WeightPreset.AS_FLOWN) -> None:
+    def __init__(
+        self,
+        axis: str,
+        preset: WeightPreset = WeightPreset.AS_FLOWN,
+        *,
+        input_bounds: tuple[float, float] | None = None,
+    ) -> None:
         model = axis_model(axis)
         w = weights(preset, model.axis, GainLevel.HIGH)
         P = solve_discrete_are(model.A, model.B, w.Q, w.R)
         B = model.B
         self.K = np.linalg.solve(B.T @ P @ B + w.R, B.T @ P @ model.A)[0]  # (2,)
-        self.u_max = model.u_max
+        self._paper = model.u_max
+        self.u_lo, self.u_max = model.u_lo, model.u_max
+        if input_bounds is not None:
+            self.bound(input_bounds)
         self.window_rows = 1
+
+    def bound(self, input_bounds: tuple[float, float] | None) -> None:
+        """Saturate at ``(u_lo, u_hi)`` [m/s²] (None: the paper's ``±u_max``) from now on."""
+        lo, hi = (-self._paper, self._paper) if input_bounds is None else input_bounds
+        self.u_lo, self.u_max = float(lo), float(hi)
 
     def step(self, x: NDArray[np.float64], window: NDArray[np.float64]) -> ControlOutput:
         e0 = float(x[0]) - float(window[0, 0])
         e1 = float(x[1]) - float(window[0, 1])
         u = -(self.K[0] * e0 + self.K[1] * e1)
-        u = max(-self.u_max, min(self.u_max, u))
+        u = max(self.u_lo, min(self.u_max, u))
         return ControlOutput(u=u, status=ControlStatus.OK)
 
     def reset(self) -> None:

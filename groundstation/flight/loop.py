@@ -41,14 +41,15 @@ from typing import Any, NoReturn, Protocol, runtime_checkable
 
 import numpy as np
 
+from groundstation.control.authority import ZAuthority
 from groundstation.control.cascade import spatial_attitude_thrust
 from groundstation.control.controller import ControlOutput
 from groundstation.control.interruptible import DesignCancelled
-from groundstation.control.model import TS, Axis
+from groundstation.control.model import TS, Axis, axis_model
 from groundstation.control.motor_lag import MotorLagCompensator
 from groundstation.core.clock import Clock
 from groundstation.core.command import Command, CommandMode
-from groundstation.core.constants import Z_ORIGIN_HEIGHT
+from groundstation.core.constants import GRAVITY, Z_ORIGIN_HEIGHT
 from groundstation.core.errors import FlightError
 from groundstation.core.thrust_map import ThrustCommandMap, reported_thrust
 from groundstation.drivers.base import (
@@ -92,6 +93,7 @@ from groundstation.flight.thrust_calibration import (
     check_thrust_map,
     estimate_thrust_scale,
 )
+from groundstation.flight.z_authority import selection
 from groundstation.metrics import TimingStats
 from groundstation.mission import Mission
 from groundstation.records import AxisStep, StepRecord
@@ -215,6 +217,8 @@ class FlightResult:
     thrust_limit_n: float = math.nan  # [N] the thrust limit in force at the end (thrust mode)
     motor_lag_gain: float = math.nan  # κ of the motor-lag compensation (NaN: off)
     thrust_map_check: ThrustMapCheck | None = None  # the map against the motor reports
+    # [m/s²] (u_lo, u_hi) of the z design flown at the end (None: the paper's ±u_max)
+    z_input_bounds: tuple[float, float] | None = None
 
     def track_records(self) -> list[StepRecord]:
         return [r for r in self.records if r.phase == Phase.TRACK.value]
@@ -242,6 +246,12 @@ class Interrupt:
         # No wait() here: a signal handler runs on the main thread, and an Event.wait of
         # the main thread interrupted inside its lock would deadlock the handler's set().
         return self._event.is_set()
+
+
+def _box(bounds: tuple[float, float] | None) -> str:
+    u_max = axis_model(Axis.Z).u_max
+    lo, hi = (-u_max, u_max) if bounds is None else bounds
+    return f"[{lo:.2f}, {hi:.2f}]"
 
 
 def controlled_axes(mode: CommandMode) -> tuple[Axis, ...]:
@@ -297,6 +307,9 @@ class FlightLoop:
         if self.delegate is not None:
             self.delegate.bind(self._event)
         self.thrust_calibration: ThrustCalibration | None = None
+        # [m/s²] the input box of the z design stepped (None: the paper's)
+        self.z_input_bounds = mission.controller.options.z_input_bounds
+        self._lead_floor_n = self._lead_floor()
         self._calibrate = (
             mission.vehicle.calibrate_thrust and mission.command_mode is CommandMode.THRUST
         )
@@ -317,7 +330,12 @@ class FlightLoop:
         # Designed now, not when a failsafe fires: a DARE per axis (cold: ~25 ms measured)
         # inside the tick that starts a landing would overrun it.
         preset = mission.controller.options.preset
-        self.safety = {a: SafetyController(a.value, preset) for a in self.controlled}
+        self.safety = {
+            a: SafetyController(
+                a.value, preset, input_bounds=self.z_input_bounds if a is Axis.Z else None
+            )
+            for a in self.controlled
+        }
         # The tick's part (prepare, then run_ticks): the machine's state, the controllers
         # flying now (the runner, the safety LQRs of a failsafe landing; None: the pool's),
         # this tick's pose, whether the motors still run.
@@ -327,6 +345,14 @@ class FlightLoop:
         self.active = False
 
     # -- helpers ------------------------------------------------------------------------
+    def _lead_floor(self) -> float:
+        """[N] the least thrust the motor-lag lead sends: the z design's least, ``m (g +
+        u_lo)`` (docs/plants.md#motor-lag-compensation); 0 with ``z_authority = "paper"``."""
+        if self.mission.vehicle.z_authority is ZAuthority.PAPER:
+            return 0.0
+        u_lo = axis_model(Axis.Z, input_bounds=self.z_input_bounds).u_lo
+        return max(0.0, self.mission.limits.mass_kg * (GRAVITY + u_lo))
+
     def _t(self) -> float:
         return self.clock.now() - self.t0
 
@@ -395,7 +421,8 @@ class FlightLoop:
         if self.mission.command_mode is CommandMode.THRUST:
             thrust = att.thrust
             if self.motor_lag is not None:
-                thrust = self.motor_lag.command(thrust, f_max)
+                # not below the z design's least thrust (unless the cascade asks for less)
+                thrust = self.motor_lag.command(thrust, f_max, min(self._lead_floor_n, thrust))
             if track and thrust >= f_max:
                 self.stats.thrust_limited += 1
             return Command(CommandMode.THRUST, att.roll, att.pitch, yaw_rate, thrust, math.nan)
@@ -483,6 +510,24 @@ class FlightLoop:
             f"mapped thrust over a {cal.window_s:.2f} s hold; map scaled by "
             f"{cal.scale:.3f} ({cal.status.value})",
         )
+        self._select_z_design(cal.scale)
+
+    def _select_z_design(self, scale: float) -> None:
+        """After the calibration: the z design (designed before the flight) whose input box
+        the calibrated vehicle can realise (groundstation.flight.z_authority)."""
+        choices = getattr(self.runner, "choices", None)
+        if Axis.Z not in self.controlled or choices is None or len(choices(Axis.Z)) < 2:
+            return
+        index, chosen, wanted = selection(choices(Axis.Z), self.mission, scale)
+        self.runner.select(Axis.Z, index)  # type: ignore[attr-defined]
+        self.safety[Axis.Z].bound(wanted)
+        self.z_input_bounds = chosen
+        self._lead_floor_n = self._lead_floor()
+        self._event(
+            "info",
+            f"z design for the calibrated thrust: input box {_box(chosen)} m/s² "
+            f"(the vehicle gives {_box(wanted)})",
+        )
 
     def _apply(self, action: Action) -> None:
         """Log what the machine decided (events; the first failsafe is the flight's)."""
@@ -560,6 +605,8 @@ class FlightLoop:
             states = self.axis_states()
         pose = self.pose
         assert pose is not None
+        if self._calibrate and action.mode is Mode.TRACK:
+            self._calibrate_thrust()  # before the step: it may select the z design
         try:
             if self.current is None:
                 if isinstance(pooled, str) or pooled is None:
@@ -592,8 +639,6 @@ class FlightLoop:
                 self._check_thrust_map()
             else:
                 self._note_motor_report()
-        if self._calibrate and action.mode is Mode.TRACK:
-            self._calibrate_thrust()
         if not self._ceiling_told:
             self._tell_ceiling()
         plan, k = action.plan, action.k
@@ -1145,4 +1190,5 @@ def run_mission(
         else math.nan,
         motor_lag_gain=loop.motor_lag.gain if loop.motor_lag is not None else math.nan,
         thrust_map_check=loop.thrust_map_check,
+        z_input_bounds=loop.z_input_bounds,
     )

@@ -469,6 +469,7 @@ def fly_mission(
     from groundstation.drivers.cflib_driver import CflibDriver
     from groundstation.flight.loop import Interrupt, NotConnectedError, run_mission
     from groundstation.flight.sidecar import Sidecar
+    from groundstation.flight.z_authority import z_alternatives
     from groundstation.flightlog import FlightLogWriter
 
     # (imported when called: tests substitute the loop's Interrupt)
@@ -524,6 +525,7 @@ def fly_mission(
                 buffers,
                 parallel=parallel,
                 latency_s=float(latency),
+                alternatives=z_alternatives(m),
             )
 
         # Serial designs run beside this thread, so that Ctrl-C or SIGTERM ends them at once
@@ -743,6 +745,7 @@ def fly_swarm_mission(
     from groundstation.flight.loop import Interrupt, NotConnectedError, controlled_axes
     from groundstation.flight.sidecar import Sidecar
     from groundstation.flight.swarm import SwarmVehicle, choose_executor, run_swarm
+    from groundstation.flight.z_authority import z_alternatives
     from groundstation.flightlog import FlightLogWriter
 
     m, log_path = setup.mission, setup.log_path
@@ -823,6 +826,7 @@ def fly_swarm_mission(
                     vm.controller.options,
                     buffers,
                     latency_s=latency_s,
+                    alternatives=z_alternatives(vm),
                 )
 
             return interruptible(build, interrupt.is_set)

@@ -45,6 +45,7 @@ from groundstation.mission.values import (
     TrajectorySpec,
     VehiclePlan,
     VehicleSpec,
+    with_vehicle_z_bounds,
 )
 from groundstation.trajectory import Trajectory, TrajectoryKind
 
@@ -86,6 +87,7 @@ def _vehicle(v: VehicleSection) -> VehicleSpec:
         motor_lag_s=v.resolved_motor_lag_s,
         compensate_motor_lag=v.compensate_motor_lag,
         motor_lag_target_s=v.motor_lag_target_s,
+        z_authority=v.z_authority,
     )
 
 
@@ -131,6 +133,7 @@ def _vehicle_plans(f: MissionFile, base: Mission) -> tuple[VehiclePlan, ...]:
             takeoff=replace(base.takeoff, start=start),
             vehicle=_vehicle(v),
         )
+        mission = with_vehicle_z_bounds(mission)
         plans.append(VehiclePlan(name=v.name, ground=ground, mission=mission))
     return tuple(plans)
 
@@ -184,6 +187,7 @@ def to_mission(f: MissionFile, *, text: str = "", source: str = "<string>") -> M
         source_text=text,
         source_path=source,
     )
+    base = with_vehicle_z_bounds(base)
     if f.vehicles is None:
         return base
     return replace(

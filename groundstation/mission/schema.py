@@ -39,6 +39,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 from pydantic_core import PydanticCustomError
 
+from groundstation.control.authority import ZAuthority
 from groundstation.control.controller import (
     ControllerKind,
     ControllerOptions,
@@ -494,6 +495,14 @@ class VehicleSection(_Table):
         default=MOTOR_LAG_TARGET_S,
         description="[s] the thrust lag the compensation makes of the motors' (at most "
         "motor_lag_s; 0 = dead-beat)",
+    )
+    z_authority: ZAuthority = Field(
+        default=ZAuthority.SYMMETRIC,
+        description="thrust mode: the z designs' input box from the vehicle's thrust "
+        "(ceiling through the calibrated map, floor 0), within the paper's ±5 m/s²: "
+        "'symmetric' (default) ± the weaker side, 'asymmetric' from what the floor allows to "
+        "what the ceiling gives, 'paper' ±5 m/s² whatever the vehicle gives (and the "
+        "motor-lag lead down to zero thrust)",
     )
 
     @model_validator(mode="after")

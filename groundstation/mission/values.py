@@ -8,16 +8,18 @@ controller's own option type).
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from numpy.typing import NDArray
 
+from groundstation.control.authority import ZAuthority, z_input_bounds
 from groundstation.control.controller import ControllerKind, ControllerOptions
 from groundstation.control.model import TS
 from groundstation.control.motor_lag import MOTOR_LAG_TARGET_S
 from groundstation.core.command import CommandMode, ThrustMap
 from groundstation.core.constants import CRAZYFLOW_MOTOR_TAU
+from groundstation.core.thrust_map import ThrustCommandMap
 from groundstation.trajectory import Trajectory, TrajectoryKind, VelocityReference
 
 AXES = ("x", "y", "z")
@@ -155,6 +157,7 @@ class VehicleSpec:
     motor_lag_s: float = CRAZYFLOW_MOTOR_TAU["2.1+"]  # [s] thrust lag, command → thrust
     compensate_motor_lag: bool = True  # lead the thrust command over the lag (thrust mode)
     motor_lag_target_s: float = MOTOR_LAG_TARGET_S  # [s] the lag the compensation leaves
+    z_authority: ZAuthority = ZAuthority.SYMMETRIC  # the z designs' input box (thrust mode)
 
 
 @dataclass(frozen=True)
@@ -186,6 +189,25 @@ class Mission:
     vehicles: tuple[VehiclePlan, ...] = ()  # [[vehicles]]: one each; () for one vehicle
     min_separation_m: float = 0.0  # [m] least planned distance between two vehicles
     swarm: SwarmSpec = SwarmSpec()
+
+
+def vehicle_z_bounds(mission: Mission, scale: float = 1.0) -> tuple[float, float] | None:
+    """The z input box [m/s²] of ``mission``'s vehicle with its thrust map scaled by
+    ``scale`` (:func:`groundstation.control.authority.z_input_bounds`: thrust from 0 to
+    ``min(limits.max_thrust_n, the map's ceiling)``); None: the paper's box, and always in
+    z-distance mode, where the firmware holds z (docs/control.md#vehicle-input-bounds)."""
+    if mission.command_mode is not CommandMode.THRUST:
+        return None
+    ceiling = ThrustCommandMap(mission.vehicle.thrust_map).with_scale(scale).ceiling_n
+    f_max = min(mission.limits.max_thrust_n, ceiling)
+    return z_input_bounds(f_max, mission.limits.mass_kg, mission.vehicle.z_authority)
+
+
+def with_vehicle_z_bounds(mission: Mission) -> Mission:
+    """``mission`` with its controller designed on its vehicle's z input box (ŝ = 1)."""
+    c = mission.controller
+    options = replace(c.options, z_input_bounds=vehicle_z_bounds(mission))
+    return replace(mission, controller=replace(c, options=options))
 
 
 @dataclass(frozen=True)
