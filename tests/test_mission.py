@@ -442,9 +442,7 @@ def test_options_default_to_the_controllers_own_defaults():
 def test_z_authority_is_carried_through_and_a_bad_value_names_the_choices():
     paper = parse_mission(_mutate("[geofence]", '[vehicle]\nz_authority = "paper"\n[geofence]'))
     assert paper.controller.options.z_input_bounds is None
-    asym = parse_mission(
-        _mutate("[geofence]", '[vehicle]\nz_authority = "asymmetric"\n[geofence]')
-    )
+    asym = parse_mission(_mutate("[geofence]", '[vehicle]\nz_authority = "asymmetric"\n[geofence]'))
     assert asym.controller.options.z_input_bounds[0] == -5.0  # the floor allows -g < -5
     with pytest.raises(MissionError, match="z_authority") as exc:
         parse_mission(_mutate("[geofence]", '[vehicle]\nz_authority = "loose"\n[geofence]'))
