@@ -229,7 +229,8 @@ def design_axis(
     directory: Path | None = None,
 ) -> AxisDesign:
     """The design of one axis: loaded from the design cache if present, else computed and
-    stored (``directory`` overrides ``$GROUNDSTATION_CACHE_DIR``).
+    stored (``directory`` overrides ``$GROUNDSTATION_CACHE_DIR``). ``model`` defaults to
+    the paper's, with ``options.z_input_bounds`` as the z axis' input box when set.
 
     A cache entry that is missing, untrusted, corrupt or tampered with is recomputed
     (logged as a warning; ``groundstation.control.design_cache``).
@@ -240,7 +241,9 @@ def design_axis(
             f"controller horizon {opts.horizon} is not a positive number of samples; "
             "use e.g. 800 (8 s at Ts = 0.01 s)"
         )
-    m = model if model is not None else axis_model(axis)
+    a = Axis(axis)
+    bounds = opts.z_input_bounds if a is Axis.Z else None
+    m = model if model is not None else axis_model(a, input_bounds=bounds)
     key = design_key(m, opts)
     if not use_cache:
         return compute_axis_design(m, opts)

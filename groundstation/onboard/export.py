@@ -76,7 +76,14 @@ def check_exportable(mission: Mission) -> None:
 
 def _designs(mission: Mission) -> dict[str, AxisDesign]:
     opts = mission.controller.options
-    return {"xy": design_axis(Axis.Y, opts), "z": design_axis(Axis.Z, opts)}
+    z = design_axis(Axis.Z, opts)  # on the vehicle's z box (docs/control.md#vehicle-input-bounds)
+    if not z.model.symmetric:
+        raise UserInputError(
+            f'mission {mission.name!r}: [vehicle] z_authority = "asymmetric"; the onboard '
+            'loop clamps the input to a symmetric box: set z_authority = "symmetric" (the '
+            'default) or "paper"'
+        )
+    return {"xy": design_axis(Axis.Y, opts), "z": z}
 
 
 def _pieces_c(traj: Poly4dTrajectory) -> str:
