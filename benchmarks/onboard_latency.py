@@ -6,8 +6,10 @@ flies the mission (default: the lab lemniscate, eIC) on ``mock://N?lockstep=1`` 
 ``groundstation fly`` (the controller on the ground station, its commands over the link)
 and ``groundstation fly --onboard`` (the exported controller as the simulated firmware's
 out-of-tree controller; the link carries only the keep-alive setpoints and the log).
-Both fly the mission with ``[vehicle] compensate_motor_lag = false``: the export has no
-motor-lag lead, so this is the same law on the ground and on the vehicle (the take-off
+Both fly the mission with ``[vehicle] compensate_motor_lag = false`` and ``z_authority =
+"paper"``: the export has no motor-lag lead and designs z on the paper's box (the vehicle
+has no calibration to select another), so this is the same law on the ground and on the
+vehicle (the take-off
 and hold before the track too). Each flight runs in its own process through the CLI;
 the table is taken from their ``--metrics`` files: ISE, E over the track, the control
 actions of the track ``N_s`` (commands sent by the ground station; onboard, the ticks
@@ -86,12 +88,11 @@ def _from_log(path: Path) -> dict:
 def _same_law(mission: Path, d: Path) -> Path:
     """The mission without the ground station's motor-lag lead, which the export lacks."""
     text = mission.read_text()
+    law = 'compensate_motor_lag = false\nz_authority = "paper"'
     if "[vehicle]" in text:
-        text = text.replace("[vehicle]", "[vehicle]\ncompensate_motor_lag = false", 1)
+        text = text.replace("[vehicle]", f"[vehicle]\n{law}", 1)
     else:
-        text = text.replace(
-            "[trajectory]", "[vehicle]\ncompensate_motor_lag = false\n\n[trajectory]", 1
-        )
+        text = text.replace("[trajectory]", f"[vehicle]\n{law}\n\n[trajectory]", 1)
     out = d / mission.name
     out.write_text(text)
     return out

@@ -54,7 +54,9 @@ def test_fly_onboard_matches_the_ground_station_eic_flight(tmp_path) -> None:
     same_law = tmp_path / "gs.toml"
     same_law.write_text(
         MISSION.read_text().replace(
-            "[trajectory]", "[vehicle]\ncompensate_motor_lag = false\n\n[trajectory]", 1
+            "[trajectory]",
+            '[vehicle]\ncompensate_motor_lag = false\nz_authority = "paper"\n\n[trajectory]',
+            1,
         )
     )
     res, metrics, _ = _fly(tmp_path, "gs", "mock://12?lockstep=1", mission=same_law)

@@ -33,7 +33,7 @@ from groundstation.onboard.accuracy import (
     interpolation_tie_term,
     step_bound,
 )
-from groundstation.onboard.export import export_mission
+from groundstation.onboard.export import export_mission, export_options
 from groundstation.onboard.host import BRANCHES, HostLibrary, build_host_library, host_factory
 from groundstation.sim.runner import SimConfig, simulate
 from groundstation.trajectory import lemniscate
@@ -87,7 +87,7 @@ def test_host_build_equals_python_on_10000_states_per_axis(built, name) -> None:
     mission, export, lib = built[name]
     kind = mission.controller.kind.value
     analytic = mission.trajectory.velocity.value == "analytic"
-    opts = mission.controller.options
+    opts = export_options(mission)
     rng = np.random.default_rng(16)
     for i, axis in enumerate(AXES):
         py = make_axis_controller(kind, axis, opts)

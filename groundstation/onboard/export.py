@@ -19,12 +19,12 @@ from __future__ import annotations
 
 import json
 import logging
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
 
-from groundstation.control.controller import ControllerKind, PreviewWindow
+from groundstation.control.controller import ControllerKind, ControllerOptions, PreviewWindow
 from groundstation.control.design import AxisDesign, design_axis
 from groundstation.control.model import TS, Axis
 from groundstation.core.command import CommandMode, ThrustMap
@@ -74,16 +74,16 @@ def check_exportable(mission: Mission) -> None:
         )
 
 
+def export_options(mission: Mission) -> ControllerOptions:
+    """The options the export designs with: the mission's, with the paper's z input box (the
+    vehicle has no calibration to select another; the ground station flies the vehicle's,
+    docs/control.md#vehicle-input-bounds)."""
+    return replace(mission.controller.options, z_input_bounds=None)
+
+
 def _designs(mission: Mission) -> dict[str, AxisDesign]:
-    opts = mission.controller.options
-    z = design_axis(Axis.Z, opts)  # on the vehicle's z box (docs/control.md#vehicle-input-bounds)
-    if not z.model.symmetric:
-        raise UserInputError(
-            f'mission {mission.name!r}: [vehicle] z_authority = "asymmetric"; the onboard '
-            'loop clamps the input to a symmetric box: set z_authority = "symmetric" (the '
-            'default) or "paper"'
-        )
-    return {"xy": design_axis(Axis.Y, opts), "z": z}
+    opts = export_options(mission)
+    return {"xy": design_axis(Axis.Y, opts), "z": design_axis(Axis.Z, opts)}
 
 
 def _pieces_c(traj: Poly4dTrajectory) -> str:
