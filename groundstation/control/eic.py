@@ -69,7 +69,7 @@ class EicController(HighLowLaws):
             inside = bool((np.dot(self._Fh, e, out=self._buf_h) <= self._gh).all())
         if inside:
             u = float(self._gain_h @ window.ravel()) - self._kh0 * x0 - self._kh1 * x1
-            u = min(max(u, u_lo), u_lo, u_max)
+            u = min(max(u, u_lo), u_max)
             return ControlOutput(u, ControlStatus.OK, 0.0, EicBranch.HIGH, time.perf_counter() - t0)
         sp_m = float(self._sp_m[0]) * xb0 + float(self._sp_m[1]) * xb1
         if (np.dot(self._Fm, e, out=self._buf_m) <= self._gm).all():
@@ -86,7 +86,7 @@ class EicController(HighLowLaws):
         res = self._lp_lm.solve(x, self._zero, xbar)
         if not res.feasible:
             u = sp_l - self._kl0 * x0 - self._kl1 * x1
-            u = min(max(u, u_lo), u_lo, u_max)
+            u = min(max(u, u_lo), u_max)
             return ControlOutput(
                 u, ControlStatus.FALLBACK, 1.0, EicBranch.OUTSIDE, time.perf_counter() - t0
             )
