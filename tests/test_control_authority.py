@@ -20,6 +20,7 @@ from groundstation.control.condensing import condense, reach_bounds
 from groundstation.control.controller import ControllerKind, ControllerOptions, EicBranch
 from groundstation.control.design import compute_axis_design, design_key
 from groundstation.control.factory import controller_model, make_axis_controller
+from groundstation.control.eic import EicController
 from groundstation.control.ic import IcController
 from groundstation.control.model import Axis, axis_model
 
@@ -80,8 +81,9 @@ def test_the_asymmetric_design_has_its_own_hash_and_the_papers_keeps_its(design)
     assert symmetric.u_min is None and design_key(symmetric, SHORT) == design_key(paper, SHORT)
 
 
-def test_ic_is_the_high_gain_lqr_inside_the_inner_set_and_stays_in_the_box(design):
-    ic = IcController(design)
+@pytest.mark.parametrize("cls", [IcController, EicController], ids=["ic", "eic"])
+def test_the_high_gain_law_inside_the_inner_set_and_the_box_everywhere(design, cls):
+    ic = cls(design)
     high = design.high
     rng = np.random.default_rng(5)
     window = np.zeros((ic.window_rows, 2))
