@@ -58,17 +58,18 @@ class EicController(HighLowLaws):
         if window.shape != self._window_shape:
             check_window(window, self.window_rows)
         x = np.asarray(x, dtype=float)
-        x0, x1 = float(x[0]), float(x[1])
-        xbar = window[0]
-        xb0, xb1 = float(xbar[0]), float(xbar[1])
+        x0, x1 = x.tolist()
+        xb0, xb1 = window[0].tolist()
         u_lo, u_max = self._u_lo, self._u_max
         a, b = self._box_h
         inside = abs(x0 - xb0) <= a and abs(x1 - xb1) <= b  # e = x - x̄ in the inner box
         if not inside:
+            xbar = window[0]
             e = x - xbar
             inside = bool((np.dot(self._Fh, e, out=self._buf_h) <= self._gh).all())
         if inside:
-            u = float(self._gain_h @ window.ravel()) - self._kh0 * x0 - self._kh1 * x1
+            # ndarray.dot: the same ddot as ``@`` for two vectors, with less dispatch
+            u = float(self._gain_h.dot(window.ravel())) - self._kh0 * x0 - self._kh1 * x1
             u = min(max(u, u_lo), u_max)
             return ControlOutput(u, ControlStatus.OK, 0.0, EicBranch.HIGH, time.perf_counter() - t0)
         sp_m = float(self._sp_m[0]) * xb0 + float(self._sp_m[1]) * xb1

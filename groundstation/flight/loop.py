@@ -318,6 +318,8 @@ class FlightLoop:
         # The driver's map, mirrored for its ceiling (the firmware's 60 000 counts in newtons,
         # times the calibration scale): no command asks for more than the vehicle can give.
         self.thrust_map = ThrustCommandMap(veh.thrust_map)
+        self._limit_of: ThrustCommandMap | None = None  # the map _limit_n was computed for
+        self._limit_n = math.nan
         self.motor_lag = (
             MotorLagCompensator(veh.motor_lag_s, veh.motor_lag_target_s, Ts)
             if thrust_mode and veh.compensate_motor_lag and veh.motor_lag_s > 0.0
@@ -368,7 +370,10 @@ class FlightLoop:
     def thrust_limit_n(self) -> float:
         """[N] the thrust limit of every command: ``limits.max_thrust_n`` or the vehicle's
         ceiling through the (calibrated) map, whichever is lower."""
-        return min(self.mission.limits.max_thrust_n, self.thrust_map.ceiling_n)
+        if self._limit_of is not self.thrust_map:  # computed once per map (the ceiling's
+            self._limit_of = self.thrust_map  # fit costs microseconds a tick otherwise)
+            self._limit_n = min(self.mission.limits.max_thrust_n, self.thrust_map.ceiling_n)
+        return self._limit_n
 
     def _tell_ceiling(self) -> None:
         self._ceiling_told = True
