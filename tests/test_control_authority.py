@@ -19,8 +19,8 @@ from groundstation.control.authority import (
 from groundstation.control.condensing import condense, reach_bounds
 from groundstation.control.controller import ControllerKind, ControllerOptions, EicBranch
 from groundstation.control.design import compute_axis_design, design_key
-from groundstation.control.factory import controller_model, make_axis_controller
 from groundstation.control.eic import EicController
+from groundstation.control.factory import controller_model, make_axis_controller
 from groundstation.control.ic import IcController
 from groundstation.control.model import Axis, axis_model
 
