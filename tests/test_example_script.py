@@ -18,6 +18,8 @@ from mock_helpers import free_udp_port
 from groundstation.drivers.mock import get_simulated_crazyflie, register_mock_driver
 from groundstation.drivers.mock.udp_server import UdpCrazyflieServer
 
+pytestmark = pytest.mark.serial  # depends on the wall clock (tests/conftest.py)
+
 SCRIPT = Path(__file__).parent / "scripts" / "hl_position_params_memories.py"
 
 

@@ -23,6 +23,8 @@ from groundstation.drivers.mock import get_simulated_crazyflie
 from groundstation.flightlog.integrity import verify_log
 from groundstation.flightlog.reader import read_flight_log
 
+pytestmark = pytest.mark.serial  # depends on the wall clock (tests/conftest.py)
+
 ROOT = Path(__file__).resolve().parent.parent
 HOVER = ROOT / "missions" / "hover.toml"
 LAB = ROOT / "missions" / "lab_lemniscate_eic.toml"

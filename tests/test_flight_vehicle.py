@@ -208,6 +208,7 @@ def _fly_cli(uri: str, tmp_path: Path, *options: str):
     return proc, log
 
 
+@pytest.mark.serial  # real time over UDP (tests/conftest.py)
 @pytest.mark.parametrize(
     ("query", "fault", "fix"),
     [
@@ -233,6 +234,7 @@ def test_sim_cf_refuses_a_vehicle_that_cannot_fly(tmp_path, query, fault, fix):
     assert "phase takeoff" not in [e.text for e in flight.events]
 
 
+@pytest.mark.serial  # real time over UDP (tests/conftest.py)
 def test_sim_cf_recover_crash_flies(tmp_path):
     """The recovered vehicle takes off and flies its track over UDP.
 
@@ -260,6 +262,7 @@ def test_sim_cf_recover_crash_flies(tmp_path):
         assert proc.returncode == 1 and failsafes[0].startswith("failsafe stale-pose"), proc.stderr
 
 
+@pytest.mark.serial  # real time over UDP (tests/conftest.py)
 def test_sim_cf_a_vehicle_that_cannot_climb_is_stopped_within_the_bound(tmp_path):
     """Over UDP in real time: twice the mass on half the thrust (thrust-to-weight about 0.5),
     the motors stopped at the climb bound."""

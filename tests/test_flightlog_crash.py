@@ -19,7 +19,10 @@ from groundstation.flightlog.integrity import verify_log
 from groundstation.flightlog.reader import read_flight_log
 from groundstation.flightlog.synthetic import synthetic_flight
 
-pytestmark = pytest.mark.skipif(not hasattr(signal, "SIGKILL"), reason="needs POSIX SIGKILL")
+pytestmark = [
+    pytest.mark.serial,  # depends on the wall clock (tests/conftest.py)
+    pytest.mark.skipif(not hasattr(signal, "SIGKILL"), reason="needs POSIX SIGKILL"),
+]
 
 # The child writes the synthetic flight at 100 Hz in real time (deadline scheduling, as the
 # flight loop does) and, after every step, the number of steps written so far into a side

@@ -21,7 +21,10 @@ import time
 from pathlib import Path
 
 import numpy as np
+import pytest
 from test_replay_web import FLOWN, DevTools, _free_port, _near, _region, needs_chromium
+
+pytestmark = pytest.mark.serial  # depends on the wall clock (tests/conftest.py)
 
 ROOT = Path(__file__).resolve().parents[1]
 GROUNDSTATION = str(Path(sys.executable).with_name("groundstation"))

@@ -14,6 +14,8 @@ from groundstation.core.errors import UserInputError
 from groundstation.drivers.mock import get_clock, get_simulated_crazyflie, register_mock_driver
 from groundstation.drivers.mock.faults import Faults, parse_mock_uri
 
+pytestmark = pytest.mark.serial  # depends on the wall clock (tests/conftest.py)
+
 register_mock_driver()
 
 

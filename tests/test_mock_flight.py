@@ -23,6 +23,8 @@ from groundstation.core.errors import ConnectTimeoutError
 from groundstation.drivers.connect import open_with_timeout, wait_for_estimator
 from groundstation.drivers.mock import get_clock, get_simulated_crazyflie, register_mock_driver
 
+pytestmark = pytest.mark.serial  # depends on the wall clock (tests/conftest.py)
+
 register_mock_driver()
 
 

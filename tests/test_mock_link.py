@@ -21,6 +21,8 @@ from mock_helpers import free_udp_port
 
 from groundstation.drivers.mock import get_clock, get_simulated_crazyflie, register_mock_driver
 
+pytestmark = pytest.mark.serial  # depends on the wall clock (tests/conftest.py)
+
 GROUNDSTATION = Path(sys.executable).with_name("groundstation")
 register_mock_driver()
 

@@ -25,6 +25,8 @@ from groundstation.drivers.mock.firmware import SimulatedCrazyflie
 from groundstation.drivers.mock.udp_server import UdpCrazyflieServer
 from groundstation.sim.onboard import SetpointKind
 
+pytestmark = pytest.mark.serial  # depends on the wall clock (tests/conftest.py)
+
 GROUNDSTATION = Path(sys.executable).with_name("groundstation")
 YAW_1E30_RPYT = struct.pack("<fffH", 0.0, 0.0, 1e30, 30000)  # the 15-byte datagram's payload
 

@@ -10,6 +10,8 @@ from cflib.crazyflie.swarm import Swarm
 
 from groundstation.drivers.mock import get_simulated_crazyflie, register_mock_driver
 
+pytestmark = pytest.mark.serial  # depends on the wall clock (tests/conftest.py)
+
 register_mock_driver()
 
 URIS = ["mock://60?x=0&y=0", "mock://61?x=1&y=-0.5"]

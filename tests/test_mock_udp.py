@@ -21,6 +21,8 @@ from groundstation.drivers.connect import open_with_timeout
 from groundstation.drivers.mock.commander import PRIORITY_CRTP
 from groundstation.drivers.mock.udp_server import UdpCrazyflieServer
 
+pytestmark = pytest.mark.serial  # depends on the wall clock (tests/conftest.py)
+
 GROUNDSTATION = Path(sys.executable).with_name("groundstation")
 
 

@@ -28,6 +28,8 @@ from groundstation.drivers.mock.firmware import SimulatedCrazyflie
 from groundstation.drivers.mock.nrf import RadioVehicle
 from groundstation.flightlog.integrity import verify_log
 
+pytestmark = pytest.mark.serial  # depends on the wall clock (tests/conftest.py)
+
 PAIR = """\
 format_version = 1
 name = "pair"

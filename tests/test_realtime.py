@@ -14,10 +14,13 @@ import textwrap
 
 import pytest
 
-pytestmark = pytest.mark.skipif(
-    not hasattr(os, "sched_setscheduler") or not os.path.isdir("/proc/self/task"),
-    reason="Linux scheduling policies",
-)
+pytestmark = [
+    pytest.mark.serial,  # depends on the wall clock (tests/conftest.py)
+    pytest.mark.skipif(
+        not hasattr(os, "sched_setscheduler") or not os.path.isdir("/proc/self/task"),
+        reason="Linux scheduling policies",
+    ),
+]
 
 _POLICIES = (
     "import os\nNAMES = {os.SCHED_OTHER: 'OTHER', os.SCHED_FIFO: 'FIFO', os.SCHED_RR: 'RR'}\n"

@@ -25,6 +25,8 @@ import pytest
 
 from groundstation.flightlog.synthetic import synthetic_flight, write_synthetic_log
 
+pytestmark = pytest.mark.serial  # depends on the wall clock (tests/conftest.py)
+
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
 needs_chromium = pytest.mark.skipif(
     CHROMIUM is None,

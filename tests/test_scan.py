@@ -7,7 +7,11 @@ import sys
 import time
 from pathlib import Path
 
+import pytest
+
 from groundstation.commands.scan import SIM_CF_PORTS, sim_cf_instances
+
+pytestmark = pytest.mark.serial  # depends on the wall clock (tests/conftest.py)
 
 GROUNDSTATION = str(Path(sys.executable).with_name("groundstation"))
 
