@@ -95,24 +95,28 @@ def _full_state(data: bytes) -> Setpoint:
     )
 
 
-def _manual(data: bytes) -> Setpoint:
-    """``<fffHB``: roll, pitch [deg, or deg/s with ``rate``], yaw rate, thrust, rate."""
-    roll, pitch, yaw_rate, thrust, rate = struct.unpack("<fffHB", data[:15])
+def _angles_or_rates(
+    rate: bool, roll: float, pitch: float, yaw_rate: float, thrust: float
+) -> Setpoint:
+    """RPYT from roll, pitch [deg] or, with ``rate``, RATE from roll, pitch rates [deg/s];
+    the firmware's pitch sign inverted; ``yaw_rate`` [rad/s], ``thrust`` [PWM]."""
     if rate:
         return Setpoint(
             SetpointKind.RATE,
             roll_rate=roll * D,
             pitch_rate=-pitch * D,
-            yaw_rate=yaw_rate * D,
-            thrust_pwm=float(thrust),
+            yaw_rate=yaw_rate,
+            thrust_pwm=thrust,
         )
     return Setpoint(
-        SetpointKind.RPYT,
-        roll=roll * D,
-        pitch=-pitch * D,
-        yaw_rate=yaw_rate * D,
-        thrust_pwm=float(thrust),
+        SetpointKind.RPYT, roll=roll * D, pitch=-pitch * D, yaw_rate=yaw_rate, thrust_pwm=thrust
     )
+
+
+def _manual(data: bytes) -> Setpoint:
+    """``<fffHB``: roll, pitch [deg, or deg/s with ``rate``], yaw rate, thrust, rate."""
+    roll, pitch, yaw_rate, thrust, rate = struct.unpack("<fffHB", data[:15])
+    return _angles_or_rates(bool(rate), roll, pitch, yaw_rate * D, float(thrust))
 
 
 def _cppm(value: Callable[[str], float]) -> Callable[[bytes], Setpoint | None]:
@@ -135,22 +139,10 @@ def _cppm(value: Callable[[str], float]) -> Callable[[bytes], Setpoint | None]:
         if level:
             roll = -unit(ch_roll) * value("cppm.angRoll")
             pitch = -unit(ch_pitch) * value("cppm.angPitch")
-            return Setpoint(
-                SetpointKind.RPYT,
-                roll=roll * D,
-                pitch=-pitch * D,
-                yaw_rate=yaw_rate,
-                thrust_pwm=thrust,
-            )
-        roll_rate = -unit(ch_roll) * value("cppm.rateRoll")
-        pitch_rate = -unit(ch_pitch) * value("cppm.ratePitch")
-        return Setpoint(
-            SetpointKind.RATE,
-            roll_rate=roll_rate * D,
-            pitch_rate=-pitch_rate * D,
-            yaw_rate=yaw_rate,
-            thrust_pwm=thrust,
-        )
+        else:
+            roll = -unit(ch_roll) * value("cppm.rateRoll")
+            pitch = -unit(ch_pitch) * value("cppm.ratePitch")
+        return _angles_or_rates(not level, roll, pitch, yaw_rate, thrust)
 
     return decode
 
