@@ -31,6 +31,21 @@ TOUCHDOWN_S = 2.0  # keep pushing down until the floor is reached, at most this 
 TARGET_Z = 0.5
 
 
+def answer(start, what: str) -> tuple:  # noqa: ANN001
+    """Run ``start(callback)`` and wait (5 s at most) for the callback's arguments; ``what``
+    names what did not answer."""
+    done = threading.Event()
+    got: list[tuple] = []
+
+    def cb(*args) -> None:  # noqa: ANN002
+        got.append(args)
+        done.set()
+
+    start(cb)
+    assert done.wait(5.0), f"no answer {what}"
+    return got[0]
+
+
 def free_udp_port() -> int:
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
         s.bind(("127.0.0.1", 0))
@@ -90,6 +105,33 @@ class FlightRecord:
     samples: int = 0
 
 
+def _command(
+    cf,
+    rec: FlightRecord,
+    pid: AltitudePid,
+    mode: str,
+    t: float,
+    z: float,
+    vz: float,
+    ts: int,
+    dt: float,
+) -> bool:
+    """Record the sample at ``t`` and send the setpoint for it; False: the profile is done."""
+    rec.max_z = max(rec.max_z, z)
+    rec.final_z = z
+    z_ref = reference(t, z)
+    if z_ref is None:
+        return False
+    if in_hold(t):
+        rec.hold_z.append(z)
+        rec.hold_ts_ms.append(ts)
+    if mode == "thrust":
+        cf.commander.send_setpoint(0.0, 0.0, 0.0, pid.thrust(z_ref, z, vz, dt))
+    else:
+        cf.commander.send_zdistance_setpoint(0.0, 0.0, 0.0, max(0.0, z_ref))
+    return True
+
+
 def fly_with_synclogger(scf, *, mode: str) -> FlightRecord:
     """Real time, cflib only: take off, hold 0.5 m for 5 s, land; one setpoint per log sample."""
     cf = scf.cf
@@ -112,18 +154,8 @@ def fly_with_synclogger(scf, *, mode: str) -> FlightRecord:
             last_ms = ts
             z, vz = data["stateEstimate.z"], data["stateEstimate.vz"]
             rec.samples += 1
-            rec.max_z = max(rec.max_z, z)
-            rec.final_z = z
-            z_ref = reference(t, z)
-            if z_ref is None:
+            if not _command(cf, rec, pid, mode, t, z, vz, ts, dt):
                 break
-            if in_hold(t):
-                rec.hold_z.append(z)
-                rec.hold_ts_ms.append(ts)
-            if mode == "thrust":
-                cf.commander.send_setpoint(0.0, 0.0, 0.0, pid.thrust(z_ref, z, vz, dt))
-            else:
-                cf.commander.send_zdistance_setpoint(0.0, 0.0, 0.0, max(0.0, z_ref))
     for _ in range(3):
         cf.commander.send_setpoint(0.0, 0.0, 0.0, 0)
     cf.commander.send_stop_setpoint()
@@ -166,18 +198,8 @@ def fly_lockstep(cf, clock, *, mode: str, log_period_ms: int = 10) -> FlightReco
             vz = pose.data.get("stateEstimate.vz", 0.0)
             ts = pose.ts_ms
         rec.samples = pose.count
-        rec.max_z = max(rec.max_z, z)
-        rec.final_z = z
-        z_ref = reference(t, z)
-        if z_ref is None:
+        if not _command(cf, rec, pid, mode, t, z, vz, ts, 0.01):
             break
-        if in_hold(t):
-            rec.hold_z.append(z)
-            rec.hold_ts_ms.append(ts)
-        if mode == "thrust":
-            cf.commander.send_setpoint(0.0, 0.0, 0.0, pid.thrust(z_ref, z, vz, 0.01))
-        else:
-            cf.commander.send_zdistance_setpoint(0.0, 0.0, 0.0, max(0.0, z_ref))
         t_next += 0.01
         clock.sleep_until(t_next)
     cf.commander.send_setpoint(0.0, 0.0, 0.0, 0)

@@ -13,6 +13,7 @@ from cflib.crazyflie.mem import (
     Poly4D,
 )
 from cflib.crazyflie.syncCrazyflie import SyncCrazyflie
+from mock_helpers import answer
 
 from groundstation.drivers.mock import get_simulated_crazyflie, register_mock_driver
 from groundstation.drivers.mock.memory import TRAJECTORY_MEMORY_SIZE
@@ -23,17 +24,7 @@ URI = "mock://30?lockstep=1"
 
 
 def _wait(start) -> tuple:  # noqa: ANN001
-    """Run ``start(callback)`` and wait for the callback's arguments."""
-    done = threading.Event()
-    got: list[tuple] = []
-
-    def cb(*args) -> None:  # noqa: ANN002
-        got.append(args)
-        done.set()
-
-    start(cb)
-    assert done.wait(5.0), "no answer from the memory"
-    return got[0]
+    return answer(start, "from the memory")
 
 
 def test_the_memory_list_of_a_crazyflie_21_with_a_lighthouse_deck():

@@ -7,6 +7,7 @@ import threading
 import pytest
 from cflib.crazyflie import Crazyflie
 from cflib.crazyflie.syncCrazyflie import SyncCrazyflie
+from mock_helpers import answer
 
 from groundstation.drivers.mock import get_simulated_crazyflie, register_mock_driver
 
@@ -16,16 +17,7 @@ NAME = "supervisor.crashDetectGs"
 
 
 def _call(start) -> tuple:  # noqa: ANN001
-    done = threading.Event()
-    got: list[tuple] = []
-
-    def cb(*args) -> None:  # noqa: ANN002
-        got.append(args)
-        done.set()
-
-    start(cb)
-    assert done.wait(5.0), "no answer on the parameter misc channel"
-    return got[0]
+    return answer(start, "on the parameter misc channel")
 
 
 def _set(cf: Crazyflie, name: str, value: float) -> None:

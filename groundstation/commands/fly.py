@@ -379,14 +379,7 @@ def _fly_and_report(
     out.print(summary_table(m, run.result, run.metrics))
     for line in summary_lines(run.result, run.metrics):
         out.print(line, highlight=False, soft_wrap=True)
-    if run.live_stats is not None:
-        out.print(run.live_stats.describe(), highlight=False, soft_wrap=True)
-    out.print(f"log: {setup.log_path}", highlight=False, soft_wrap=True)
-    if metrics_path is not None:
-        from groundstation.commands.common import write_json
-
-        write_json(metrics_path, run.document, what="metrics file")
-    run.raise_for_outcome()
+    _finish(run, setup.log_path, metrics_path, out)
 
 
 def _fly_swarm(
@@ -437,9 +430,15 @@ def _fly_swarm(
         f"{j['median']:.3f} ms, p99 {j['p99']:.3f} ms, max {j['max']:.3f} ms",
     ):
         out.print(line, highlight=False, soft_wrap=True)
+    _finish(run, setup.log_path, metrics_path, out)
+
+
+def _finish(run: Any, log_path: Path, metrics_path: Path | None, out: Any) -> None:
+    """The end of a flown mission's output: the live view's counters, the log, the metrics
+    file; then the exit its outcome asks for."""
     if run.live_stats is not None:
         out.print(run.live_stats.describe(), highlight=False, soft_wrap=True)
-    out.print(f"log: {setup.log_path}", highlight=False, soft_wrap=True)
+    out.print(f"log: {log_path}", highlight=False, soft_wrap=True)
     if metrics_path is not None:
         from groundstation.commands.common import write_json
 

@@ -398,6 +398,26 @@ def _warn_if_loaded(writer: Any, notify: Callable[[str], None] | None, uris: lis
     writer.add_metadata("load_warning", {"text": text})
 
 
+def _start_live(
+    start_live: Callable[[Any, dict[str, str]], LiveSession | None] | None,
+    writer: Any,
+    metadata: dict[str, str],
+    log_path: Path,
+    previous: dict[int, Any],
+) -> LiveSession | None:
+    """The live view, if asked for; if it cannot start, the log (still empty) is removed and
+    the signal handlers restored before the error goes on."""
+    if start_live is None:
+        return None
+    try:
+        return start_live(writer, metadata)
+    except BaseException:
+        writer.close()
+        log_path.unlink(missing_ok=True)
+        restore_handlers(previous)
+        raise
+
+
 def _enter_realtime(writer: Any, notify: Callable[[str], None] | None) -> None:
     """Enter the real-time policy; the report goes to ``notify`` and into the log."""
     from groundstation.flight.realtime import enter_realtime
@@ -501,15 +521,7 @@ def fly_mission(
         restore_handlers(previous)
         raise
 
-    live: LiveSession | None = None
-    if start_live is not None:
-        try:
-            live = start_live(writer, metadata)
-        except BaseException:
-            writer.close()
-            log_path.unlink(missing_ok=True)
-            restore_handlers(previous)
-            raise
+    live = _start_live(start_live, writer, metadata, log_path, previous)
 
     def make_runner(buffers: dict) -> Any:
         # after the preflight: the link has carried poses (latency_s = "auto" measures them)
@@ -765,15 +777,7 @@ def fly_swarm_mission(
     except BaseException:
         restore_handlers(previous)
         raise
-    live: LiveSession | None = None
-    if start_live is not None:
-        try:
-            live = start_live(writer, metadata)
-        except BaseException:
-            writer.close()
-            log_path.unlink(missing_ok=True)
-            restore_handlers(previous)
-            raise
+    live = _start_live(start_live, writer, metadata, log_path, previous)
     result = None
     live_stats = None
     never_connected = False
