@@ -10,6 +10,7 @@ so that a lock-step simulation and a real radio look the same to the loop.
 
 from __future__ import annotations
 
+import math
 from abc import ABC, abstractmethod
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -37,6 +38,10 @@ class PoseSample:
     velocity: NDArray[np.float64]  # (3,) [m/s, world]
     quaternion: NDArray[np.float64]  # (4,) x, y, z, w body → world
     seq: int  # increases by one per received sample
+    sampled_t: float = math.nan
+    """[s, flight clock] when the vehicle sampled it: its firmware timestamp τ plus the
+    least ``t − τ`` seen on this link (NaN: unknown). ``now − sampled_t`` is the pose's age
+    beyond the link's least delay; a constant clock offset and one-way delay do not count."""
 
 
 @dataclass(frozen=True)

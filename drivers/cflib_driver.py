@@ -7,7 +7,9 @@
   and ``stateEstimate.{qx,qy,qz,qw}`` + ``supervisor.info`` (18 bytes; the
   supervisor bits when the firmware has them, docs/flight.md); each pose
   block callback makes a new :class:`PoseSample` with the latest quaternion,
-  stamped on the flight clock when it arrived. Callbacks run on cflib's one
+  stamped on the flight clock when it arrived and when the vehicle sampled it (its
+  firmware timestamp plus the least arrival − firmware time seen on the link, so that a
+  pose queued on a saturated link shows its age). Callbacks run on cflib's one
   incoming-packet thread, so they only copy numbers.
 - setpoints: drivers/conventions.py converts SI commands to cflib's
   arguments; ``send_setpoint`` or ``send_zdistance_setpoint`` sends them.
@@ -105,6 +107,8 @@ class CflibDriver(Driver):
         self._variances: deque[tuple[float, float, float]] = deque(maxlen=10)
         self._seq = 0
         self._stamps: deque[tuple[float, float]] = deque(maxlen=TIMING_SAMPLES)
+        self._least_delay = math.inf  # [s] least arrival − firmware time of the pose log
+        self._last_fw = -math.inf  # [s, firmware clock] the newest pose's timestamp
         self._lost: str | None = None
         self._connected = threading.Event()
         self._failed: str | None = None
@@ -122,11 +126,24 @@ class CflibDriver(Driver):
             [data["stateEstimate.vx"], data["stateEstimate.vy"], data["stateEstimate.vz"]],
             dtype=float,
         )
+        fw = timestamp / 1000.0
         with self._lock:
             self._seq += 1
-            self._stamps.append((timestamp / 1000.0, t))
+            self._stamps.append((fw, t))
+            if fw < self._last_fw:  # the firmware restarted its clock (a reboot)
+                self._least_delay = math.inf
+            self._last_fw = fw
+            # The least arrival − firmware time so far is the clock offset plus the link's
+            # least one-way delay; a pose that queued longer arrives later than that by
+            # exactly its extra age (docs/radio.md#old-poses-on-a-saturated-link).
+            self._least_delay = min(self._least_delay, t - fw)
             self._pose = PoseSample(
-                t=t, position=p, velocity=v, quaternion=self._quat.copy(), seq=self._seq
+                t=t,
+                position=p,
+                velocity=v,
+                quaternion=self._quat.copy(),
+                seq=self._seq,
+                sampled_t=fw + self._least_delay,
             )
 
     def _on_attitude(self, timestamp, data, logconf) -> None:

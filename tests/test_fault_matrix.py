@@ -42,6 +42,7 @@ class Case:
     options: tuple[str, ...] = ()  # extra fly options
     signals: tuple[float, ...] = ()  # simulated times of Ctrl-C / SIGTERM
     needs: tuple[str, ...] = ()  # mock fault parameters this row relies on
+    says: str = ""  # words the first failsafe's text must hold
 
 
 MATRIX: tuple[Case, ...] = (
@@ -71,6 +72,15 @@ MATRIX: tuple[Case, ...] = (
         "lands",
         1,
         "stale-pose",
+    ),
+    Case(
+        "poses ever older in track (log delay grows 0.5 s/s)",
+        f"log_delay_after_s={MID_TRACK_S}&log_delay_growth=0.5",
+        "lands",
+        1,
+        "stale-pose",
+        needs=("log_delay_growth",),
+        says="the pose is old, not missing",
     ),
     Case("low battery (3.5 V)", "vbat=3.5", "refused", 1, "preflight"),
     Case("silent", "silent=1", "no connection", 1),
@@ -234,6 +244,8 @@ def test_fault(tmp_path, monkeypatch, case, mode):
         assert any(e.text.startswith("preflight failed") for e in flight.events)
     else:
         assert first == case.failsafe, failsafes
+    if case.says:
+        assert case.says in failsafes[0], failsafes
     sim = get_simulated_crazyflie(0)
     phases = [s.phase for s in flight.steps]
     if case.outcome == "refused":

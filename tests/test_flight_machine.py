@@ -531,3 +531,23 @@ def test_docs_diagram_is_the_transition_table():
 def test_docs_priority_is_the_table():
     block = _generated(DOC.read_text(), "priority_table")
     assert block == M.priority_table()
+
+
+def test_an_old_pose_that_arrives_on_time_is_stale():
+    """A pose that arrived 10 ms ago but was sampled beyond stale_pose_s ago (a saturated
+    link's queue) fires stale-pose, saying it is old rather than missing; a pose sampled
+    just within the limit does not."""
+    s = at(Mode.TRACK, K_TRACK + 10)
+    t = 5.0
+    p = PLAN.positions[s.k]
+    old = replace(pose(p, t - 0.01), sampled_t=t - T_STALE - 0.01)
+    s2, action = M.step(s, tick(s, pose=old, t=t))
+    assert s2.mode is Mode.BLIND_LAND
+    (fired,) = action.failsafes
+    assert fired.reason is FailsafeReason.STALE_POSE
+    assert "old, not missing" in fired.text and "docs/radio.md" in fired.text
+    recent = replace(pose(p, t - 0.01), sampled_t=t - T_STALE + 0.01)
+    s3, action = M.step(s, tick(s, pose=recent, t=t))
+    assert s3.mode is Mode.TRACK and not action.failsafes
+    assert M.pose_age(recent, t) == pytest.approx(T_STALE - 0.01)
+    assert M.pose_age(pose(p, t - 0.01), t) == pytest.approx(0.01)  # sampled_t unknown

@@ -233,9 +233,13 @@ class SimEngine:
             self._handle(port, channel, data)
 
     def _schedule_down(self, pkt: Packet, due_base: float) -> None:
-        if pkt[0] == PORT_LOG and self.sim.lose():
-            return
-        heapq.heappush(self._down, (due_base + self._latency, next(self._seq), pkt))
+        extra = 0.0
+        if pkt[0] == PORT_LOG:
+            if self.sim.lose():
+                return
+            # the delay grows with the packet's own emission time (simulated)
+            extra = self.sim.faults.log_delay(due_base if self.lockstep else due_base - self._t0)
+        heapq.heappush(self._down, (due_base + self._latency + extra, next(self._seq), pkt))
 
     def _flush_down(self, now: float) -> None:
         gone = self._out_of_reach()

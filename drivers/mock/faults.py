@@ -16,6 +16,10 @@ See docs/firmware.md#fault-injection.
 - ``dropout_after_s``, ``dropout_s``: from this simulated time on, for this
   long, the pose stops arriving (stateEstimate log blocks are not sent and
   ``lighthouse.status`` drops to 0).
+- ``log_delay_after_s``, ``log_delay_growth``: from this simulated time T on, every log
+  packet leaves ``growth × (t − T)`` seconds later than it would (a downlink queue that
+  keeps growing, as on a saturated Crazyradio): poses keep arriving, in order and about
+  regularly, but ever older (docs/radio.md#old-poses-on-a-saturated-link).
 - ``link_lost_after_s``: from this simulated time on the vehicle answers nothing at all
   (out of range, or its radio lost power): no packet reaches it and none comes back. cflib's
   link reports ``Too many packets lost`` :data:`LINK_LOSS_DETECT_S` later, as its radio
@@ -85,6 +89,8 @@ KNOWN = (
     "dropout_after_s",
     "dropout_s",
     "link_lost_after_s",
+    "log_delay_after_s",
+    "log_delay_growth",
     "vbat",
     "lockstep",
     "seed",
@@ -116,6 +122,8 @@ class Faults:
     dropout_after_s: float = math.inf  # [s, simulated time since boot]
     dropout_s: float = 0.0  # [s]
     link_lost_after_s: float = math.inf  # [s, simulated time since boot]
+    log_delay_after_s: float = math.inf  # [s, simulated time since boot]
+    log_delay_growth: float = 0.0  # [s of delay per s] after log_delay_after_s
     vbat: float = 4.1  # [V] at boot
     lockstep: bool = False
     seed: int = 0
@@ -147,6 +155,10 @@ class Faults:
     def in_dropout(self, t: float) -> bool:
         """Whether the pose is missing at simulated time ``t`` [s]."""
         return self.dropout_after_s <= t < self.dropout_after_s + self.dropout_s
+
+    def log_delay(self, t: float) -> float:
+        """[s] the extra delay of a log packet sent at simulated time ``t`` [s]."""
+        return self.log_delay_growth * max(t - self.log_delay_after_s, 0.0)
 
     def link_lost(self, t: float) -> bool:
         """Whether the vehicle is out of reach at simulated time ``t`` [s] (for good)."""
@@ -238,7 +250,11 @@ def parse_mock_uri(uri: str) -> MockUri:
             kw[name] = _float(name, value, 0.0, 1e9, "give a duration in seconds >= 0")
         elif name == "vbat":
             kw[name] = _float(name, value, 2.5, 4.3, "give a battery voltage in [2.5, 4.3] V")
-        elif name in ("lock_after_s", "tumble_after_s", "link_lost_after_s"):
+        elif name == "log_delay_growth":
+            kw[name] = _float(
+                name, value, 0.0, 10.0, "give seconds of delay per second in [0, 10], e.g. 0.5"
+            )
+        elif name in ("lock_after_s", "tumble_after_s", "link_lost_after_s", "log_delay_after_s"):
             kw[name] = _float(name, value, 0.0, 1e9, "give seconds >= 0 of simulated time")
         elif name == "damage_speed":
             kw[name] = _float(name, value, 0.1, 1e3, "give an impact speed in m/s, e.g. 3")
@@ -259,6 +275,8 @@ def parse_mock_uri(uri: str) -> MockUri:
             raise UserInputError(
                 f"mock URI parameter '{name}' is unknown; known: {', '.join(KNOWN)}"
             )
+    if "log_delay_growth" in kw and "log_delay_after_s" not in kw:
+        kw["log_delay_after_s"] = 0.0
     if "dropout_s" in kw and "dropout_after_s" not in kw:
         kw["dropout_after_s"] = 0.0
     return MockUri(

@@ -301,13 +301,30 @@ def _second_interrupt(s: FlightState, i: Tick) -> str | None:
     return None
 
 
+def pose_age(pose: PoseSample | None, now: float) -> float:
+    """[s] how old the newest pose is at ``now``: since it was sampled on the vehicle when the
+    driver knows that (``sampled_t``), else since it arrived; inf without a pose."""
+    if pose is None:
+        return math.inf
+    sampled = pose.sampled_t
+    return now - (min(pose.t, sampled) if sampled == sampled else pose.t)
+
+
 def _stale(s: FlightState, i: Tick) -> str | None:
     if s.blind is not None:
         return None
     limit = s.mission.failsafe.stale_pose_s
-    age = math.inf if i.pose is None else i.now - i.pose.t
+    since = math.inf if i.pose is None else i.now - i.pose.t
+    if since > limit:
+        return f"no pose sample for {since:.3f} s (limit failsafe.stale_pose_s = {limit} s)"
+    age = pose_age(i.pose, i.now)
     if age > limit:
-        return f"no pose sample for {age:.3f} s (limit failsafe.stale_pose_s = {limit} s)"
+        return (
+            f"the pose is old, not missing: the newest was sampled {age:.3f} s ago and arrived "
+            f"{since:.3f} s ago (limit failsafe.stale_pose_s = {limit} s); the radio link is "
+            "likely saturated and poses queue up on it: fly fewer vehicles per Crazyradio "
+            "(docs/radio.md)"
+        )
     return None
 
 
@@ -425,7 +442,7 @@ _no_climb.__doc__ = (
     "below CLIMB_FRACTION of the take-off height after the planned take-off + CLIMB_MARGIN_S"
 )
 _on_floor.__doc__ = "below FLOOR_Z_M for FLOOR_S while the reference is above FLOOR_REF_Z_M"
-_stale.__doc__ = "no new pose sample for failsafe.stale_pose_s"
+_stale.__doc__ = "no new pose sample for failsafe.stale_pose_s, or the newest sampled longer ago"
 _interrupt.__doc__ = "Ctrl-C or SIGTERM"
 _geofence.__doc__ = "the measured position outside the geofence box"
 _low_battery.__doc__ = "filtered battery voltage below failsafe.low_battery_v"
@@ -619,7 +636,7 @@ def _tick(state: FlightState, i: Tick) -> tuple[FlightState, Action]:
     # ---- blind landing: open loop until the pose returns ------------------------------------
     if s.blind is not None:
         b = s.blind
-        stale = i.pose is None or (i.now - i.pose.t) > m.failsafe.stale_pose_s
+        stale = pose_age(i.pose, i.now) > m.failsafe.stale_pose_s
         if stale:
             s = replace(s, blind=replace(b, stale_seq=pose.seq if pose is not None else -1))
         elif (
