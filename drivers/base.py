@@ -191,6 +191,11 @@ class Driver(ABC):
     def send(self, command: Command) -> None:
         """Send one setpoint; raises LinkLostError if the link is gone."""
 
+    def setpoints_superseded(self) -> int:
+        """Setpoints replaced by a newer command before they went out (a driver whose sends
+        never wait reports 0)."""
+        return 0
+
     @abstractmethod
     def stop_motors(self) -> None:
         """Stop the motors now (stop setpoint). Never raises."""

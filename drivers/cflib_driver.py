@@ -13,6 +13,15 @@
   incoming-packet thread, so they only copy numbers.
 - setpoints: drivers/conventions.py converts SI commands to cflib's
   arguments; ``send_setpoint`` or ``send_zdistance_setpoint`` sends them.
+- sends never wait on the control thread: cflib's radio driver blocks ``send_packet``
+  while its link's one-packet out queue is full (for as long as the dongle is busy with
+  the other vehicles on it). A setpoint is latest-wins, so :meth:`CflibDriver.send` puts
+  it in a one-slot mailbox that the vehicle's sender thread empties; a setpoint still
+  there when the next command comes is superseded (counted, :meth:`setpoints_superseded`).
+  Commands that must not be dropped (stop, arming, crash recovery) are sent in call order
+  on the caller's thread after the pending setpoint is taken out (they supersede it).
+  A lock-step ``mock://`` link sends inline: its clock only moves when the loop's does,
+  and the flight stays deterministic.
 - preflight: ``stabilizer.estimator = 2`` (Kalman), ``stabilizer.controller = 1``
   (PID), ``kalman.resetEstimation`` 1 → 0, then wait (on the flight
   clock, so a lock-step simulation advances) until the last ten
@@ -58,6 +67,7 @@ STATUS_PERIOD_MS = 100
 TIMING_SAMPLES = 200  # pose (firmware time, arrival) pairs kept for latency_s = "auto"
 VARIANCE_THRESHOLD = 0.001  # cflib.utils.reset_estimator
 PARAM_CONFIRM_S = 1.0  # [s, wall] longest wait for the vehicle to echo a parameter write
+SENDER_JOIN_S = 2.5  # [s, wall] longest wait at close for a send in progress (cflib's own 2 s)
 UNLOCK_SETPOINTS = 10  # zero setpoints sent at arming: all lost with probability p^10
 FLIGHT_PARAMETERS = (("stabilizer.estimator", "2"), ("stabilizer.controller", "1"))
 """Set at preflight when the firmware has them: Kalman estimator, PID controller."""
@@ -76,6 +86,15 @@ def init_cflib_drivers(uri: str) -> None:
         from groundstation.drivers.mock import register_mock_driver
 
         register_mock_driver()
+
+
+def _lockstep(uri: str) -> bool:
+    """A lock-step ``mock://`` URI: its sends return at once and must stay inline."""
+    if not uri.startswith("mock://"):
+        return False
+    from groundstation.drivers.mock.faults import parse_mock_uri
+
+    return parse_mock_uri(uri).faults.lockstep
 
 
 def check_uri(uri: str) -> None:
@@ -115,6 +134,12 @@ class CflibDriver(Driver):
         self._blocks: list = []
         self._closed = False
         self._cancel: Cancel | None = None
+        # the setpoint mailbox (one slot, latest wins) and the sender thread that empties it
+        self._mail = threading.Condition()
+        self._pending: Command | None = None
+        self._superseded = 0
+        self._send_lock = threading.Lock()  # held while a packet goes to cflib
+        self._sender: threading.Thread | None = None
 
     # -- cflib callbacks (incoming-packet thread: copy numbers only) ----------------------
     def _on_pose(self, timestamp, data, logconf) -> None:
@@ -251,6 +276,8 @@ class CflibDriver(Driver):
             # real time) is the flight clock from now on.
             self.clock = clock_for_uri(self.uri)
         self._start_logging()
+        if not _lockstep(self.uri):
+            self._start_sender()
 
     def _safe_close_link(self) -> None:
         if self._cf is not None:
@@ -434,17 +461,19 @@ class CflibDriver(Driver):
         )
 
     def arm(self) -> None:
-        cf = self._cf
-        cf.supervisor.send_arming_request(True)
-        # The firmware locks the thrust after boot until a zero-thrust setpoint arrives. On a
-        # link that drops packets (UDP, a simulator's loss) one can be lost, and then no
-        # thrust is ever applied: send several (streamed setpoints have no acknowledgement).
-        for _ in range(UNLOCK_SETPOINTS):
-            cf.commander.send_setpoint(0, 0, 0, 0)
+        with self._ordered():
+            cf = self._cf
+            cf.supervisor.send_arming_request(True)
+            # The firmware locks the thrust after boot until a zero-thrust setpoint arrives.
+            # On a link that drops packets (UDP, a simulator's loss) one can be lost, and then
+            # no thrust is ever applied: send several (streamed setpoints have no ack).
+            for _ in range(UNLOCK_SETPOINTS):
+                cf.commander.send_setpoint(0, 0, 0, 0)
 
     def disarm(self) -> None:
         if self._cf is not None and self._lost is None:
-            self._cf.supervisor.send_arming_request(False)
+            with self._ordered():
+                self._cf.supervisor.send_arming_request(False)
 
     def vehicle_status(self) -> VehicleStatus | None:
         with self._lock:
@@ -453,7 +482,8 @@ class CflibDriver(Driver):
     def recover_crash(self) -> None:
         if self._cf is None or self._lost is not None:
             raise FlightError(f"{self.uri}: not connected; cannot send the crash-recovery request")
-        self._cf.supervisor.send_crash_recovery_request()
+        with self._ordered():
+            self._cf.supervisor.send_crash_recovery_request()
 
     def link_timing(self) -> LinkTiming | None:
         """The pose log's (firmware time, arrival) pairs and cflib's ping round trip. On
@@ -491,6 +521,20 @@ class CflibDriver(Driver):
     def send(self, command: Command) -> None:
         if self._lost is not None or self._cf is None or self._cf.link is None:
             raise LinkLostError(self._lost or "not connected")
+        if self._sender is None:
+            self._transmit(command)
+            return
+        with self._mail:
+            if self._pending is not None:
+                self._superseded += 1
+            self._pending = command
+            self._mail.notify()
+
+    def setpoints_superseded(self) -> int:
+        with self._mail:
+            return self._superseded
+
+    def _transmit(self, command: Command) -> None:
         a = setpoint_args(command, self.thrust_map)
         cmd = self._cf.commander
         if a.mode is CommandMode.THRUST:
@@ -498,11 +542,63 @@ class CflibDriver(Driver):
         else:
             cmd.send_zdistance_setpoint(a.roll_deg, a.pitch_deg, a.yawrate_deg_s, a.z_m)
 
+    def _start_sender(self) -> None:
+        """Send setpoints from a thread of this vehicle's own from now on."""
+        self._sender = threading.Thread(
+            target=self._send_loop, name=f"send {self.uri}", daemon=True
+        )
+        self._sender.start()
+
+    def _send_loop(self) -> None:
+        """The sender thread: send whatever setpoint is in the mailbox, newest only."""
+        while True:
+            with self._mail:
+                while self._pending is None and not self._closed:
+                    self._mail.wait()
+                if self._closed:
+                    return
+            # Take the setpoint out under the send lock: an ordered command either removed it
+            # first (superseded) or runs after it went out.
+            with self._send_lock:
+                with self._mail:
+                    command, self._pending = self._pending, None
+                if command is None or self._lost is not None or self._cf is None:
+                    continue
+                try:
+                    self._transmit(command)
+                except Exception as exc:  # noqa: BLE001 - the loop learns of it as a lost link
+                    logger.warning("%s: setpoint send failed: %s", self.uri, exc)
+                    if self._lost is None:
+                        self._lost = f"setpoint send failed: {exc}"
+
+    class _Ordered:
+        def __init__(self, driver: CflibDriver) -> None:
+            self.driver = driver
+
+        def __enter__(self) -> None:
+            d = self.driver
+            # Supersede the waiting setpoint before queueing for the lock: the sender, done
+            # with the one going out, must not take it (the lock is not fair).
+            with d._mail:
+                if d._pending is not None:
+                    d._pending = None
+                    d._superseded += 1
+            d._send_lock.acquire()
+
+        def __exit__(self, *exc: object) -> None:
+            self.driver._send_lock.release()
+
+    def _ordered(self) -> CflibDriver._Ordered:
+        """A command that must not be dropped: after any setpoint already going out, and
+        superseding one still in the mailbox (``with self._ordered(): …``)."""
+        return CflibDriver._Ordered(self)
+
     def stop_motors(self) -> None:
         if self._cf is None or self._cf.link is None:
             return
         try:
-            self._cf.commander.send_stop_setpoint()
+            with self._ordered():
+                self._cf.commander.send_stop_setpoint()
         except Exception as exc:  # noqa: BLE001 - stopping must never raise
             logger.warning("stop setpoint failed: %s", exc)
 
@@ -512,7 +608,11 @@ class CflibDriver(Driver):
     def close(self) -> None:
         if self._closed:
             return
-        self._closed = True
+        with self._mail:
+            self._closed = True
+            self._mail.notify_all()
+        if self._sender is not None and self._sender is not threading.current_thread():
+            self._sender.join(timeout=SENDER_JOIN_S)
         for conf in self._blocks:
             try:
                 conf.stop()

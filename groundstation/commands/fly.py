@@ -425,7 +425,8 @@ def _fly_swarm(
         f"track phase: N_s = {s['control_actions']} control actions sent (all vehicles), "
         f"ISE {s['ISE']:.4f}, E {s['E']:.2f}, J {s['J']:.3f} (sums)",
         f"loop: {s['ticks']} ticks, {s['overruns']} overruns, {s['skipped_deadlines']} "
-        f"deadlines skipped; compute per tick (all vehicles): median {c['median']:.3f} ms, "
+        f"deadlines skipped, {s['setpoints_superseded']} setpoints superseded; "
+        f"compute per tick (all vehicles): median {c['median']:.3f} ms, "
         f"p99 {c['p99']:.3f} ms, max {c['max']:.3f} ms; period error median "
         f"{j['median']:.3f} ms, p99 {j['p99']:.3f} ms, max {j['max']:.3f} ms",
     ):

@@ -74,7 +74,8 @@ def summary_lines(result: FlightResult, metrics: RunMetrics) -> list[str]:
         f"track phase: {metrics.steps} steps over {metrics.duration_s:.2f} s, "
         f"N_s = {metrics.control_actions} control actions sent, overruns {metrics.overruns}",
         f"whole flight: {result.stats.control_actions} control actions, "
-        f"{result.stats.overruns} overruns, {result.stats.skipped_deadlines} deadlines skipped",
+        f"{result.stats.overruns} overruns, {result.stats.skipped_deadlines} deadlines skipped, "
+        f"{result.stats.setpoints_superseded} setpoints superseded",
         f"compute per cascade step (track): mean {c.mean_ms:.3f} ms, median {c.median_ms:.3f} ms, "
         f"p99 {c.p99_ms:.3f} ms, max {c.max_ms:.3f} ms, total {c.total_s:.3f} s",
         f"loop period error: median {j.median_ms:.3f} ms, p99 {j.p99_ms:.3f} ms, "

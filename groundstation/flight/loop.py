@@ -194,11 +194,23 @@ class LoopStats:
     overruns: int = 0
     skipped_deadlines: int = 0
     thrust_limited: int = 0  # track ticks whose thrust command was at the vehicle's ceiling
+    setpoints_superseded: int = 0  # replaced by a newer command before the link took them
     period_errors_s: list[float] = field(default_factory=list)  # (t_k - t_{k-1}) - Ts
 
     def jitter(self) -> TimingStats:
         """Statistics of |period error| (``count``: the periods measured)."""
         return TimingStats.from_seconds(np.abs(np.asarray(self.period_errors_s, dtype=float)))
+
+
+def note_superseded(stats: LoopStats, driver: Driver, event: Callable[[str, str], None]) -> None:
+    """Copy the driver's count of superseded setpoints into ``stats``; log it when any were."""
+    stats.setpoints_superseded = driver.setpoints_superseded()
+    if stats.setpoints_superseded:
+        event(
+            "warning",
+            f"{stats.setpoints_superseded} setpoints superseded before the link took them "
+            "(the radio was busy; a newer setpoint went instead, docs/radio.md)",
+        )
 
 
 @dataclass(frozen=True)
@@ -1175,6 +1187,8 @@ def run_mission(
             except Exception as exc:  # noqa: BLE001 - closing must go on
                 log.event(now(), "warning", f"disarm failed: {exc}")
         driver.close()
+        if loop is not None:
+            note_superseded(loop.stats, driver, lambda level, text: log.event(now(), level, text))
         log.event(now(), "info", "phase close")
         close = getattr(runner, "close", None)
         if close is not None:

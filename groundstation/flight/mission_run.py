@@ -104,6 +104,7 @@ def flight_metrics(mission: Mission, result: FlightResult, *, uri: str) -> RunMe
         "failsafe": None if result.failsafe is None else result.failsafe.reason.value,
         "control_actions_total": result.stats.control_actions,
         "skipped_deadlines": result.stats.skipped_deadlines,
+        "setpoints_superseded": result.stats.setpoints_superseded,
         "overruns_total": result.stats.overruns,
         "jitter_median_ms": jitter.median_ms,
         "jitter_p99_ms": jitter.p99_ms,
@@ -701,6 +702,7 @@ def swarm_summary(result: Any, metrics: tuple[RunMetrics, ...]) -> dict[str, Any
         "ticks": result.stats.ticks,
         "overruns": result.stats.overruns,
         "skipped_deadlines": result.stats.skipped_deadlines,
+        "setpoints_superseded": int(sum(r.stats.setpoints_superseded for r in result.results)),
         "tick_compute_ms": {"median": c.median_ms, "p99": c.p99_ms, "max": c.max_ms},
         "jitter_ms": {"median": j.median_ms, "p99": j.p99_ms, "max": j.max_ms},
     }

@@ -61,6 +61,7 @@ from groundstation.flight.loop import (
     _wait_vehicle,
     controlled_axes,
     fly_loops,
+    note_superseded,
 )
 from groundstation.flight.machine import (
     Action,
@@ -362,6 +363,8 @@ def run_swarm(
                 event("warning", f"disarm failed: {exc}", i)
         for i in connected:
             vehicles[i].driver.close()
+        for i, loop in enumerate(loops):
+            note_superseded(loop.stats, vehicles[i].driver, lambda lv, tx, i=i: event(lv, tx, i))
         event("info", "phase close")
         if pool is not None:
             pool.close()
