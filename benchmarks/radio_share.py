@@ -12,6 +12,10 @@ the radio is the limit, below it the host's CPU), the process's CPU time, and pe
 and the longest ``send`` (cflib's one-packet queue blocks the sender while the link is
 busy). Real time on the simulated dongles (groundstation.drivers.mock.crazyradio,
 docs/radio.md); asserts nothing.
+
+``python -m benchmarks radio_share --connect N``: only the connect of N vehicles on one
+dongle, one after another and then all at once (``groundstation.flight.swarm.connect_all``,
+as ``fly`` does), each on fresh simulated radios; prints both times and their ratio.
 """
 
 from __future__ import annotations
@@ -103,6 +107,38 @@ def _run(vehicles: int, dongles: int, seconds: float) -> dict[str, object]:
     }
 
 
+def _connect_times(vehicles: int) -> tuple[float, float]:
+    """[s, wall] the connect of ``vehicles`` on one dongle: sequential, then concurrent."""
+    from groundstation.drivers.cflib_driver import CflibDriver
+    from groundstation.drivers.mock.crazyradio import SimulatedRadios, VehicleSpec
+    from groundstation.drivers.uri import parse_uri
+    from groundstation.flight.loop import Interrupt
+    from groundstation.flight.swarm import connect_all
+
+    uris = [_uri(i, 1) for i in range(vehicles)]
+    specs = []
+    for i, u in enumerate(uris):
+        t = parse_uri(u).target
+        specs.append(VehicleSpec(t.channel, t.data_rate, t.address, (0.5 * i, 0.0)))
+    times = []
+    for concurrent in (False, True):
+        with SimulatedRadios(1, specs):
+            drivers = [CflibDriver(u) for u in uris]
+            t0 = time.monotonic()
+            try:
+                if concurrent:
+                    outcomes = connect_all(drivers, 60.0, Interrupt())
+                    assert all(o is None for o in outcomes), outcomes
+                else:
+                    for d in drivers:
+                        d.connect(60.0)
+                times.append(time.monotonic() - t0)
+            finally:
+                for d in drivers:
+                    d.close()
+    return times[0], times[1]
+
+
 COLUMNS = (
     "vehicles", "dongles", "connect (all)", "exchanges/s per dongle", "control req/s per dongle",
     "dongle busy", "process CPU", "setpoints delivered/s per vehicle (median / worst)",
@@ -131,10 +167,22 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seconds", type=float, default=5.0, help="setpoint streaming time")
     parser.add_argument("--out", type=Path, default=None, help="write the table (markdown)")
+    parser.add_argument(
+        "--connect", type=int, default=0, metavar="N", help="only time the connect of N vehicles"
+    )
     args = parser.parse_args()
     import logging
 
     logging.getLogger("cflib").setLevel(logging.CRITICAL)
+    if args.connect:
+        load = os.getloadavg()[0]
+        seq, conc = _connect_times(args.connect)
+        print(
+            f"connect of {args.connect} vehicles on one simulated dongle: one after another "
+            f"{seq:.1f} s, all at once {conc:.1f} s ({seq / conc:.1f}x); {os.cpu_count()} cores, "
+            f"load average {load:.2f} before"
+        )
+        return 0
     load0 = os.getloadavg()
     rows = []
     for vehicles, dongles in CONFIGS:

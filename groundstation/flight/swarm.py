@@ -35,6 +35,7 @@ from __future__ import annotations
 
 import gc
 import math
+import threading
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -211,29 +212,31 @@ def run_swarm(
     rules: _SwarmRules | None = None
     try:
         phase(Mode.CONNECT)
-        for i, v in enumerate(vehicles):
-            if interrupt.is_set():
-                refuse(
-                    f"failsafe {FailsafeReason.INTERRUPT.value}: interrupted ({interrupt.source}) "
-                    f"while connecting; nothing flew → {Response.MOTOR_STOP.value}",
-                    NotConnectedError,
-                )
-            try:
-                v.driver.connect(fs.connect_timeout_s, cancel=interrupt.is_set)
-            except Cancelled:
+        if interrupt.is_set():
+            refuse(
+                f"failsafe {FailsafeReason.INTERRUPT.value}: interrupted ({interrupt.source}) "
+                f"while connecting; nothing flew → {Response.MOTOR_STOP.value}",
+                NotConnectedError,
+            )
+        outcomes = connect_all([v.driver for v in vehicles], fs.connect_timeout_s, interrupt)
+        connected.extend(i for i in range(n) if outcomes[i] is None)
+        # A vehicle that failed is named before one cancelled because of it (or an interrupt).
+        failed = [i for i in range(n) if outcomes[i] is not None]
+        failed.sort(key=lambda i: isinstance(outcomes[i], Cancelled))
+        if failed:
+            i, v, exc = failed[0], vehicles[failed[0]], outcomes[failed[0]]
+            if isinstance(exc, Cancelled):
                 refuse(
                     f"failsafe {FailsafeReason.INTERRUPT.value}: interrupted ({interrupt.source}) "
                     f"while connecting {v.name}; nothing flew → {Response.MOTOR_STOP.value}",
                     NotConnectedError,
                 )
-            except FlightError as exc:
-                advance(i, Connected(error=str(exc)))
-                refuse(
-                    f"vehicle {v.name} ({v.uri}) did not connect: {exc}; none of the "
-                    f"{n} vehicles flew",
-                    NotConnectedError,
-                )
-            connected.append(i)
+            advance(i, Connected(error=str(exc)))
+            refuse(
+                f"vehicle {v.name} ({v.uri}) did not connect: {exc}; none of the {n} vehicles flew",
+                NotConnectedError,
+            )
+        for i, v in enumerate(vehicles):
             if clock0 is None:
                 clock0 = v.driver.clock
             advance(i, Connected())
@@ -399,6 +402,42 @@ def run_swarm(
         workers=pool.workers if pool is not None else 0,
         swarm_failsafe=rules.reason if rules is not None else None,
     )
+
+
+def connect_all(
+    drivers: Sequence[Driver], timeout_s: float, interrupt: Interrupt
+) -> list[FlightError | None]:
+    """Connect every driver at once, one thread each (a link's connect mostly waits on its
+    radio: the TOC and parameter downloads of several vehicles share a dongle's air time
+    instead of queueing one after another). Vehicle i's outcome: None (connected) or the
+    FlightError its connect raised. When one fails the others are cancelled (they end as
+    :class:`Cancelled`, their links closed); so is every one on an interrupt."""
+    failed = threading.Event()
+    outcomes: list[FlightError | None] = [None] * len(drivers)
+
+    def cancel() -> bool:
+        return failed.is_set() or interrupt.is_set()
+
+    def connect(i: int) -> None:
+        try:
+            drivers[i].connect(timeout_s, cancel=cancel)
+        except FlightError as exc:
+            outcomes[i] = exc
+            if not isinstance(exc, Cancelled):
+                failed.set()
+        except Exception as exc:  # noqa: BLE001 - reported as this vehicle's failure
+            outcomes[i] = FlightError(f"{type(exc).__name__}: {exc}")
+            failed.set()
+
+    threads = [
+        threading.Thread(target=connect, args=(i,), name=f"connect {d.uri}", daemon=True)
+        for i, d in enumerate(drivers)
+    ]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    return outcomes
 
 
 def _recover(
