@@ -16,6 +16,13 @@ docs/radio.md); asserts nothing.
 ``python -m benchmarks radio_share --connect N``: only the connect of N vehicles on one
 dongle, one after another and then all at once (``groundstation.flight.swarm.connect_all``,
 as ``fly`` does), each on fresh simulated radios; prints both times and their ratio.
+
+``python -m benchmarks radio_share --stall N [--seconds S]``: N vehicles on one dongle, one
+thread standing in for the control loop sends every vehicle a setpoint each 10 ms, first
+through cflib inline (as the driver did before its sender threads: the loop waits whenever
+a link's one-packet queue is full), then through ``CflibDriver.send`` (the mailbox); prints
+per way the loop's pass over all vehicles (median, p99, max), the setpoints delivered/s per
+vehicle and the setpoints superseded.
 """
 
 from __future__ import annotations
@@ -139,6 +146,74 @@ def _connect_times(vehicles: int) -> tuple[float, float]:
     return times[0], times[1]
 
 
+def _stall(vehicles: int, seconds: float) -> list[dict[str, float]]:
+    """The loop's pass over ``vehicles`` on one dongle, cflib inline and through the driver."""
+    import math
+
+    import numpy as np
+
+    from groundstation.core.command import Command, CommandMode
+    from groundstation.drivers.cflib_driver import CflibDriver
+    from groundstation.drivers.mock.crazyradio import SimulatedRadios, VehicleSpec
+    from groundstation.drivers.uri import parse_uri
+    from groundstation.flight.loop import Interrupt
+    from groundstation.flight.swarm import connect_all
+
+    uris = [_uri(i, 1) for i in range(vehicles)]
+    specs = []
+    for i, u in enumerate(uris):
+        t = parse_uri(u).target
+        specs.append(VehicleSpec(t.channel, t.data_rate, t.address, (0.5 * i, 0.0)))
+    zero = Command(
+        mode=CommandMode.THRUST, roll=0.0, pitch=0.0, yaw_rate=0.0, thrust=0.0, z=math.nan
+    )
+    rows = []
+    with SimulatedRadios(1, specs) as air:
+        drivers = [CflibDriver(u) for u in uris]
+        try:
+            outcomes = connect_all(drivers, 60.0, Interrupt())
+            assert all(o is None for o in outcomes), outcomes
+            time.sleep(1.0)  # the log blocks start
+            for way in ("cflib inline", "CflibDriver.send"):
+                passes = []
+                sp0 = [v.counters.setpoints for v in air.vehicles]
+                sup0 = sum(d.setpoints_superseded() for d in drivers)
+                start = due = time.monotonic()
+                while time.monotonic() - start < seconds:
+                    a = time.monotonic()
+                    for d in drivers:
+                        if way == "cflib inline":
+                            d.crazyflie.commander.send_setpoint(0.0, 0.0, 0.0, 0)
+                        else:
+                            d.send(zero)
+                    passes.append(time.monotonic() - a)
+                    due += SETPOINT_PERIOD_S
+                    time.sleep(max(0.0, due - time.monotonic()))
+                span = time.monotonic() - start
+                time.sleep(0.2)  # the last mailbox setpoints go out
+                sp = [
+                    (v.counters.setpoints - a) / span
+                    for a, v in zip(sp0, air.vehicles, strict=True)
+                ]
+                ms = np.asarray(passes) * 1e3
+                rows.append(
+                    {
+                        "way": way,
+                        "median_ms": float(np.median(ms)),
+                        "p99_ms": float(np.percentile(ms, 99)),
+                        "max_ms": float(ms.max()),
+                        "passes": len(passes),
+                        "setpoints": statistics.median(sp),
+                        "worst": min(sp),
+                        "superseded": sum(d.setpoints_superseded() for d in drivers) - sup0,
+                    }
+                )
+        finally:
+            for d in drivers:
+                d.close()
+    return rows
+
+
 COLUMNS = (
     "vehicles", "dongles", "connect (all)", "exchanges/s per dongle", "control req/s per dongle",
     "dongle busy", "process CPU", "setpoints delivered/s per vehicle (median / worst)",
@@ -170,10 +245,31 @@ def main() -> int:
     parser.add_argument(
         "--connect", type=int, default=0, metavar="N", help="only time the connect of N vehicles"
     )
+    parser.add_argument(
+        "--stall", type=int, default=0, metavar="N", help="the loop's sends to N vehicles"
+    )
     args = parser.parse_args()
     import logging
 
     logging.getLogger("cflib").setLevel(logging.CRITICAL)
+    if args.stall:
+        load = os.getloadavg()[0]
+        print(
+            f"{args.stall} vehicles on one simulated dongle, a setpoint each every 10 ms for "
+            f"{args.seconds:g} s; {os.cpu_count()} cores, load average {load:.2f} before"
+        )
+        print(
+            "| sends | loop pass median | p99 | max | passes | setpoints delivered/s per "
+            "vehicle (median / worst) | superseded |"
+        )
+        print("|---|---:|---:|---:|---:|---|---:|")
+        for r in _stall(args.stall, args.seconds):
+            print(
+                f"| {r['way']} | {r['median_ms']:.2f} ms | {r['p99_ms']:.1f} ms | "
+                f"{r['max_ms']:.1f} ms | {r['passes']} | {r['setpoints']:.1f} / "
+                f"{r['worst']:.1f} | {r['superseded']} |"
+            )
+        return 0
     if args.connect:
         load = os.getloadavg()[0]
         seq, conc = _connect_times(args.connect)
