@@ -391,6 +391,7 @@ def run_swarm(
             else math.nan,
             motor_lag_gain=loop.motor_lag.gain if loop.motor_lag is not None else math.nan,
             thrust_map_check=loop.thrust_map_check,
+            z_input_bounds=loop.z_input_bounds,
         )
         for i, loop in enumerate(loops)
     )
