@@ -3,6 +3,7 @@ runs end to end and writes its JSON (timing is printed there, never asserted her
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from pathlib import Path
 
@@ -86,3 +87,12 @@ def test_bad_kind_and_counts_are_user_errors():
     assert result.exit_code == 2 and "--vehicles" in result.output
     result = CliRunner().invoke(app, ["bench", "swarm", "--vehicles", "0"])
     assert result.exit_code == 2 and "between 1" in result.output
+
+
+def test_a_flight_with_superseded_setpoints_is_not_clean():
+    from groundstation.bench.swarm_flight import FlightRow, largest_clean
+
+    row = FlightRow(8, "eic", "serial", True, "", "", 900, 0, 0, 4000, 4000, 1, 2, 3, 0.3, 1.0, 9)
+    assert row.clean and largest_clean([row], "eic") == 8
+    late = dataclasses.replace(row, superseded=3)
+    assert not late.clean and largest_clean([late], "eic") == 0

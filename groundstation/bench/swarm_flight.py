@@ -53,11 +53,18 @@ class FlightRow:
     jitter_p99_ms: float  # [ms] |period error|
     jitter_max_ms: float
     wall_s: float  # [s] the whole flight, connect to close
+    superseded: int = 0  # setpoints a newer one replaced before the link took them (flight)
 
     @property
     def clean(self) -> bool:
-        """Flown to the end with 0 overruns and every control action of the track sent."""
-        return self.completed and self.overruns == 0 and self.actions_sent == self.actions_expected
+        """Flown to the end with 0 overruns and every control action of the track sent (none
+        superseded in the driver's mailbox)."""
+        return (
+            self.completed
+            and self.overruns == 0
+            and self.actions_sent == self.actions_expected
+            and self.superseded == 0
+        )
 
 
 def bench_mission(n: int, kind: str, *, track_s: float, port: int) -> str:
@@ -203,6 +210,7 @@ def fly_swarm_realtime(
         jitter_p99_ms=float(s["jitter_ms"]["p99"]),
         jitter_max_ms=float(s["jitter_ms"]["max"]),
         wall_s=time.perf_counter() - t0,
+        superseded=int(s.get("setpoints_superseded", 0)),
     )
 
 

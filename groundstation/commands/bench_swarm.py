@@ -251,7 +251,8 @@ def _flights(
             "completed" if r.completed else (r.failsafes or r.error[:40] or "ended early"),
             str(r.overruns),
             str(r.skipped_deadlines),
-            f"{r.actions_sent} / {r.actions_expected}",
+            f"{r.actions_sent} / {r.actions_expected}"
+            + (f" ({r.superseded} superseded)" if r.superseded else ""),
             f"{r.tick_median_ms:.3f} ms",
             f"{r.tick_p99_ms:.3f} ms",
             f"{r.tick_max_ms:.3f} ms",
