@@ -414,6 +414,8 @@ class CflibDriver(Driver):
                 self._param("kalman.resetEstimation", "0")
         with self._lock:
             self._variances.clear()
+            seq0 = self._pose.seq if self._pose is not None else None
+        t0 = self.clock.now()
         converged = False
         settle = math.nan
         deadline = start + estimator_timeout_s
@@ -433,6 +435,15 @@ class CflibDriver(Driver):
             if self._lost is not None:
                 raise FlightError(f"link to {self.uri} lost during preflight: {self._lost}")
         settle = self.clock.now() - start
+        with self._lock:
+            seq1 = self._pose.seq if self._pose is not None else None
+        waited = self.clock.now() - t0
+        # Pose samples that arrived per second while the estimator settled: far below the
+        # block's rate, the downlink is saturated (several vehicles on one Crazyradio).
+        if seq1 is None or waited <= 0:
+            pose_rate = math.nan if waited <= 0 else 0.0
+        else:
+            pose_rate = (seq1 - (seq0 if seq0 is not None else 0)) / waited
         # Wait for a fresh pose sample after the reset.
         self._wait(2 * POSE_PERIOD_MS / 1000)
         deck = False
@@ -458,6 +469,8 @@ class CflibDriver(Driver):
             firmware_protocol=proto,
             name=self.uri,
             parameters=parameters,
+            pose_rate_hz=pose_rate,
+            pose_rate_expected_hz=1000.0 / POSE_PERIOD_MS,
         )
 
     def arm(self) -> None:

@@ -509,6 +509,10 @@ def _armed(state: FlightState, i: ArmDone) -> tuple[FlightState, Action]:
     return s, Action(ActionKind.NONE, s.mode)
 
 
+SATURATED_POSE_SHARE = 0.5
+"""Below this share of the pose log's rate during the preflight, the link is called saturated."""
+
+
 def preflight_problems(
     mission: Mission,
     info: PreflightInfo,
@@ -529,9 +533,17 @@ def preflight_problems(
             f"{fs.min_preflight_battery_v} V; charge or swap it"
         )
     if not info.estimator_converged:
+        starved = info.pose_rate_hz < SATURATED_POSE_SHARE * info.pose_rate_expected_hz
         problems.append(
             f"the position estimate did not converge within failsafe.estimator_timeout_s = "
-            f"{fs.estimator_timeout_s} s; check the Lighthouse base stations"
+            f"{fs.estimator_timeout_s} s; "
+            + (
+                f"only {info.pose_rate_hz:.0f} pose samples/s arrived of the log's "
+                f"{info.pose_rate_expected_hz:.0f}: the radio link is saturated (fewer "
+                "vehicles per Crazyradio, or a radio each: docs/radio.md)"
+                if starved
+                else "check the Lighthouse base stations"
+            )
         )
     if fs.require_lighthouse and info.lighthouse_status != 2:
         problems.append(
