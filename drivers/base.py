@@ -56,8 +56,8 @@ class PreflightInfo:
     firmware_protocol: int  # CRTP protocol version; -1 if unknown
     name: str  # link description (URI)
     parameters: tuple[str, ...] = ()  # "group.name=value" set on the vehicle at preflight
-    pose_rate_hz: float = math.nan  # [Hz] pose samples received while the estimator settled
-    pose_rate_expected_hz: float = math.nan  # [Hz] the pose log block's configured rate
+    variance_rate_hz: float = math.nan  # [Hz] Kalman-variance samples received while it settled
+    variance_rate_expected_hz: float = math.nan  # [Hz] their log block's configured rate
 
 
 SUPERVISOR_BITS = (

@@ -124,6 +124,7 @@ class CflibDriver(Driver):
         self._lighthouse_status = -1
         self._vehicle: VehicleStatus | None = None
         self._variances: deque[tuple[float, float, float]] = deque(maxlen=10)
+        self._variance_count = 0  # variance samples received since connect
         self._seq = 0
         self._stamps: deque[tuple[float, float]] = deque(maxlen=TIMING_SAMPLES)
         self._least_delay = math.inf  # [s] least arrival − firmware time of the pose log
@@ -206,6 +207,7 @@ class CflibDriver(Driver):
                 self._variances.append(
                     (data["kalman.varPX"], data["kalman.varPY"], data["kalman.varPZ"])
                 )
+                self._variance_count += 1
 
     def _on_fully_connected(self, uri: str) -> None:
         self._connected.set()
@@ -414,7 +416,7 @@ class CflibDriver(Driver):
                 self._param("kalman.resetEstimation", "0")
         with self._lock:
             self._variances.clear()
-            seq0 = self._pose.seq if self._pose is not None else None
+            count0 = self._variance_count
         t0 = self.clock.now()
         converged = False
         settle = math.nan
@@ -436,14 +438,12 @@ class CflibDriver(Driver):
                 raise FlightError(f"link to {self.uri} lost during preflight: {self._lost}")
         settle = self.clock.now() - start
         with self._lock:
-            seq1 = self._pose.seq if self._pose is not None else None
+            count1 = self._variance_count
         waited = self.clock.now() - t0
-        # Pose samples that arrived per second while the estimator settled: far below the
-        # block's rate, the downlink is saturated (several vehicles on one Crazyradio).
-        if seq1 is None or waited <= 0:
-            pose_rate = math.nan if waited <= 0 else 0.0
-        else:
-            pose_rate = (seq1 - (seq0 if seq0 is not None else 0)) / waited
+        # Variance samples that arrived per second while the estimator settled: far below
+        # their block's rate, the downlink is saturated (several vehicles on one Crazyradio)
+        # and the vehicle drops log packets; the convergence test then never sees its window.
+        variance_rate = (count1 - count0) / waited if waited > 0 else math.nan
         # Wait for a fresh pose sample after the reset.
         self._wait(2 * POSE_PERIOD_MS / 1000)
         deck = False
@@ -469,8 +469,8 @@ class CflibDriver(Driver):
             firmware_protocol=proto,
             name=self.uri,
             parameters=parameters,
-            pose_rate_hz=pose_rate,
-            pose_rate_expected_hz=1000.0 / POSE_PERIOD_MS,
+            variance_rate_hz=variance_rate,
+            variance_rate_expected_hz=1000.0 / STATUS_PERIOD_MS,
         )
 
     def arm(self) -> None:

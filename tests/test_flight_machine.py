@@ -499,16 +499,18 @@ def test_preflight_passes_a_healthy_vehicle():
 @pytest.mark.parametrize(
     ("rate", "cause"),
     [
-        (12.0, "the radio link is saturated"),
-        (98.0, "Lighthouse base stations"),
+        (0.5, "the radio link is saturated"),
+        (9.8, "Lighthouse base stations"),
         (float("nan"), "Lighthouse base stations"),
     ],
 )
 def test_an_unconverged_estimate_names_a_starved_link_or_the_base_stations(rate, cause):
-    info = replace(INFO, estimator_converged=False, pose_rate_hz=rate, pose_rate_expected_hz=100.0)
+    info = replace(
+        INFO, estimator_converged=False, variance_rate_hz=rate, variance_rate_expected_hz=10.0
+    )
     (problem,) = M.preflight_problems(HOVER, info, pose([0, 0, 0], 0.0), OK_VEHICLE)
     assert "did not converge" in problem and cause in problem
-    assert ("only 12 pose samples/s arrived of the log's 100" in problem) == (rate == 12.0)
+    assert ("only 0.5 estimator samples/s arrived of the log's 10" in problem) == (rate == 0.5)
 
 
 def test_completed_needs_the_track():

@@ -509,8 +509,8 @@ def _armed(state: FlightState, i: ArmDone) -> tuple[FlightState, Action]:
     return s, Action(ActionKind.NONE, s.mode)
 
 
-SATURATED_POSE_SHARE = 0.5
-"""Below this share of the pose log's rate during the preflight, the link is called saturated."""
+SATURATED_LOG_SHARE = 0.5
+"""Below this share of the variance log's rate during the preflight, the link is saturated."""
 
 
 def preflight_problems(
@@ -533,14 +533,15 @@ def preflight_problems(
             f"{fs.min_preflight_battery_v} V; charge or swap it"
         )
     if not info.estimator_converged:
-        starved = info.pose_rate_hz < SATURATED_POSE_SHARE * info.pose_rate_expected_hz
+        starved = info.variance_rate_hz < SATURATED_LOG_SHARE * info.variance_rate_expected_hz
         problems.append(
             f"the position estimate did not converge within failsafe.estimator_timeout_s = "
             f"{fs.estimator_timeout_s} s; "
             + (
-                f"only {info.pose_rate_hz:.0f} pose samples/s arrived of the log's "
-                f"{info.pose_rate_expected_hz:.0f}: the radio link is saturated (fewer "
-                "vehicles per Crazyradio, or a radio each: docs/radio.md)"
+                f"only {info.variance_rate_hz:.1f} estimator samples/s arrived of the log's "
+                f"{info.variance_rate_expected_hz:.0f}: the radio link is saturated and the "
+                "vehicle drops log packets (fewer vehicles per Crazyradio, or a radio each: "
+                "docs/radio.md)"
                 if starved
                 else "check the Lighthouse base stations"
             )
