@@ -119,15 +119,28 @@ def test_errors_and_results_come_back_to_the_caller() -> None:
 
 
 def test_sigint_ends_a_real_design_in_progress() -> None:
-    """SIGINT to this process while an IC design (invariant sets: LPs) is computed: the
-    handler sets the flag, the caller raises at once, the design thread stops."""
+    """SIGINT to this process while IC designs (invariant sets: LPs) are computed: the
+    handler sets the flag, the caller raises at once, the design thread stops.
+
+    A warm design takes tens of ms, shorter than the signal's way to the handler on a busy
+    machine, so the build designs up to ``rounds`` times in a row (seconds): the signal
+    always lands inside one of them, and the thread must stop long before the last."""
+    rounds = 200
     flag = threading.Event()
     previous = signal.signal(signal.SIGINT, lambda *_: flag.set())
     in_design = threading.Event()
+    stopped = threading.Event()
+    done: list[int] = []
 
     def build() -> object:
         in_design.set()
-        return design_axis(Axis.Y, ControllerOptions(horizon=400), use_cache=False)
+        try:
+            for i in range(rounds):
+                design_axis(Axis.Y, ControllerOptions(horizon=400), use_cache=False)
+                done.append(i)
+        finally:
+            stopped.set()
+        return done
 
     timer = threading.Thread(
         target=lambda: in_design.wait(30) and signal.raise_signal(signal.SIGINT)
@@ -140,6 +153,7 @@ def test_sigint_ends_a_real_design_in_progress() -> None:
         timer.join(30)
         signal.signal(signal.SIGINT, previous)
     assert flag.is_set()
+    assert stopped.wait(30) and len(done) < rounds  # ended at a checkpoint, not completed
 
 
 def test_sigterm_during_the_design_of_a_flight_ends_it_with_exit_1(tmp_path: Path) -> None:
