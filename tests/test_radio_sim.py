@@ -10,15 +10,13 @@ preflight waits for the estimator, several seconds per vehicle) are marked slow.
 
 from __future__ import annotations
 
-import json
 import threading
 import time
 from pathlib import Path
 
 import pytest
-from typer.testing import CliRunner
+from swarm_missions import PAIR, fly_text
 
-from groundstation.cli import app
 from groundstation.drivers.mock.crazyradio import (
     SimulatedRadios,
     VehicleSpec,
@@ -30,37 +28,8 @@ from groundstation.flightlog.integrity import verify_log
 
 pytestmark = pytest.mark.serial  # depends on the wall clock (tests/conftest.py)
 
-PAIR = """\
-format_version = 1
-name = "pair"
-min_separation_m = 0.5
-[trajectory]
-kind = "hover"
-duration_s = 1.5
-position = [0.0, 0.0, 0.4]
-[controller]
-kind = "eic"
-[takeoff]
-height_m = 0.4
-climb_speed = 0.6
-hold_s = 0.2
-[landing]
-descent_speed = 0.5
-hold_s = 0.1
-[failsafe]
-connect_timeout_s = 5
-[geofence]
-min = [-1.5, -1.5, -0.2]
-max = [1.5, 1.5, 1.2]
-[[vehicles]]
-name = "a"
-offset = [-0.4, 0.0, 0.0]
-uri = "{a}"
-[[vehicles]]
-name = "b"
-offset = [0.4, 0.0, 0.0]
-uri = "{b}"
-"""
+# The shared pair, given 5 s to connect (a radio link's connect is slower than mock://'s).
+RADIO_PAIR = PAIR.replace("[geofence]", "[failsafe]\nconnect_timeout_s = 5\n[geofence]", 1)
 ONE_DONGLE = ("radio://0/80/2M/E7E7E7E701", "radio://0/80/2M/E7E7E7E702")
 TWO_DONGLES = ("radio://0/80/2M/E7E7E7E701", "radio://1/90/2M/E7E7E7E702")
 
@@ -144,13 +113,7 @@ def test_shared_dongle_switches_address_per_packet(three_on_two_dongles):
 
 
 def _fly(tmp_path: Path, uris, *options: str, tag: str = "f"):
-    path = tmp_path / f"{tag}.toml"
-    path.write_text(PAIR.format(a=uris[0], b=uris[1]))
-    log, metrics = tmp_path / f"{tag}.mcap", tmp_path / f"{tag}.json"
-    args = ["fly", str(path), "--log", str(log), "--metrics", str(metrics), *options]
-    result = CliRunner().invoke(app, args)
-    doc = json.loads(metrics.read_text()) if metrics.exists() else None
-    return result, log, doc
+    return fly_text(tmp_path, RADIO_PAIR, *options, uris=list(uris), tag=tag)
 
 
 def test_uri_without_vehicle_does_not_connect(tmp_path):

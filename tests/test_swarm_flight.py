@@ -12,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from swarm_missions import PAIR, fly_text
 from typer.testing import CliRunner
 
 from groundstation.cli import app
@@ -22,34 +23,6 @@ from groundstation.flightlog.reader import read_flight_log
 from groundstation.mission import load_mission, parse_mission
 
 ROOT = Path(__file__).resolve().parent.parent
-
-PAIR = """\
-format_version = 1
-name = "pair"
-min_separation_m = 0.5
-[trajectory]
-kind = "hover"
-duration_s = 1.5
-position = [0.0, 0.0, 0.4]
-[controller]
-kind = "eic"
-[takeoff]
-height_m = 0.4
-climb_speed = 0.6
-hold_s = 0.2
-[landing]
-descent_speed = 0.5
-hold_s = 0.1
-[geofence]
-min = [-1.5, -1.5, -0.2]
-max = [1.5, 1.5, 1.2]
-[[vehicles]]
-name = "a"
-offset = [-0.4, 0.0, 0.0]
-[[vehicles]]
-name = "b"
-offset = [0.4, 0.0, 0.0]
-"""
 
 
 def _lockstep_uris(text: str, extra: dict[str, str] | None = None) -> list[str]:
@@ -65,16 +38,10 @@ def _lockstep_uris(text: str, extra: dict[str, str] | None = None) -> list[str]:
 
 
 def _fly(tmp_path: Path, text: str, *options: str, uris: list[str] | None = None, tag="f"):
-    path = tmp_path / f"{tag}.toml"
-    path.write_text(text)
-    log = tmp_path / f"{tag}.mcap"
-    metrics = tmp_path / f"{tag}.json"
-    args = ["fly", str(path), "--log", str(log), "--metrics", str(metrics), *options]
-    for u in uris if uris is not None else _lockstep_uris(text):
-        args += ["--uri", u]
-    result = CliRunner().invoke(app, args)
-    doc = json.loads(metrics.read_text()) if metrics.exists() else None
-    return result, log, doc
+    """Lock-step, each vehicle booted at its ground point unless ``uris`` say otherwise."""
+    return fly_text(
+        tmp_path, text, *options, uris=uris if uris is not None else _lockstep_uris(text), tag=tag
+    )
 
 
 def _content(step) -> np.ndarray:
