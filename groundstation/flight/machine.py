@@ -306,8 +306,9 @@ def pose_age(pose: PoseSample | None, now: float) -> float:
     driver knows that (``sampled_t``), else since it arrived; inf without a pose."""
     if pose is None:
         return math.inf
-    sampled = pose.sampled_t
-    return now - (min(pose.t, sampled) if sampled == sampled else pose.t)
+    if math.isnan(pose.sampled_t):
+        return now - pose.t
+    return now - min(pose.t, pose.sampled_t)
 
 
 def _stale(s: FlightState, i: Tick) -> str | None:
